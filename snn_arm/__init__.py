@@ -1,0 +1,14 @@
+"""snn-arm: a two-layer stochastic spiking network learning to move a MuJoCo arm.
+
+Data flow, one module per arrow: grid map (``grid``) -> MJCF (``model``) -> Physics and
+Task/Environment (``suite``) -> network populations (``network``) -> sampled bits ->
+joint targets (``suite``) -> physics; ``learners`` update the network from rewards.
+"""
+
+import os
+
+# Off-screen rendering through EGL unless the user chose a backend; set before dm_control
+# is imported, since it picks the backend at import.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+__version__ = "0.1.0"

@@ -1,0 +1,129 @@
+"""Domain ``navigate``: the sequential grid-world task of thesis 5.2 (SPEC.md §3).
+
+The arm starts straight along +x. Each decision adds ``dq = (b1 - b2) * pi/50`` to every
+joint's target (joints 2..n clipped to [0, pi]); the servos follow for ``CONTROL_TIMESTEP``.
+The state is the index of the grid cell holding the end effector. The reward is the drop
+in BFS distance to the target, ``d_{t-1} - d_t``; touching a wall (at any physics step) or
+leaving the map gives -10 and ends the episode, reaching the target cell ends it, both
+with discount 0; after ``max_steps`` decisions the episode is cut off (discount 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from dm_control.suite import base
+from dm_control.utils import containers
+from dm_env import specs
+
+from snn_arm import grid as grid_lib
+from snn_arm import model as model_lib
+from snn_arm.suite import common
+
+DELTA_Q = np.pi / 50          # rad per decision
+CONTROL_TIMESTEP = 0.05       # s of physics per decision
+MAX_STEPS = 1000
+WALL_REWARD = -10.0
+COLLISIONS = model_lib.COLLISIONS
+
+SUITE = containers.TaggedTasks()
+
+
+def joint_deltas(bits: np.ndarray) -> np.ndarray:
+    """Per joint ``(b1 - b2) * DELTA_Q`` from (n_links, 2) bits: 00 and 11 leave it still."""
+    return (bits[:, 0].astype(float) - bits[:, 1]) * DELTA_Q
+
+
+def _make(grid_text, random, n_links, link_length, collision, max_steps, environment_kwargs):
+    grid = grid_lib.parse(grid_text, cell_size=link_length) if isinstance(grid_text, str) else grid_lib.parse(grid_text)
+    model_lib.check_arm(n_links, link_length)
+    grid_lib.check_start(grid, (n_links * link_length, 0.0))
+    if not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    xml = model_lib.make_arm(n_links, link_length, task="navigate", grid=grid, collision=collision)
+    physics = common.Physics.from_xml_string(xml)
+    task = Navigate(grid, n_links=n_links, random=random)
+    n_sub_steps = int(round(CONTROL_TIMESTEP / physics.timestep()))
+    # Half a step short of max_steps decisions, so float rounding cannot add a step.
+    time_limit = (max_steps - 0.5) * n_sub_steps * physics.timestep()
+    return common.make_environment(physics, task, environment_kwargs, n_sub_steps=n_sub_steps,
+                                   time_limit=time_limit)
+
+
+@SUITE.add()
+def default(random=None, n_links=10, link_length=1.0, grid=grid_lib.DEFAULT_MAP, collision="end_effector",
+            max_steps=MAX_STEPS, environment_kwargs=None):
+    """The thesis's map: a walled box around the target, open towards +x."""
+    return _make(grid, random, n_links, link_length, collision, max_steps, environment_kwargs)
+
+
+@SUITE.add()
+def maze(random=None, n_links=10, link_length=1.0, grid=grid_lib.MAZE_MAP, collision="end_effector",
+         max_steps=MAX_STEPS, environment_kwargs=None):
+    """The harder map: a wall column through the base's column; the target behind it."""
+    return _make(grid, random, n_links, link_length, collision, max_steps, environment_kwargs)
+
+
+class Navigate(base.Task):
+    """Move the end effector through the grid to the target cell without touching a wall."""
+
+    def __init__(self, grid: grid_lib.Grid, n_links: int, random=None):
+        super().__init__(random=random)
+        self.grid = grid
+        self.distances = grid.distances()
+        self._n_links = int(n_links)
+        lows, highs = zip(*[r or (-np.inf, np.inf) for r in model_lib.joint_ranges(self._n_links, "navigate")])
+        self._low, self._high = np.array(lows), np.array(highs)
+        self._targets = np.zeros(self._n_links)
+        self._distance = 0
+        self._reward = 0.0
+        self._done = False
+        self.hit_wall = False
+
+    def initialize_episode(self, physics):
+        self._targets = np.zeros(self._n_links)
+        physics.data.mocap_pos[0, :2] = self.grid.cell_center(self.grid.target)
+        super().initialize_episode(physics)
+        self._distance = int(self.distances[physics.cell(self.grid)])
+        self._reward, self._done, self.hit_wall = 0.0, False, False
+
+    def before_step(self, action, physics):
+        deltas = joint_deltas(common.check_bits(action, self._n_links))
+        self._targets = np.clip(self._targets + deltas, self._low, self._high)
+        physics.set_control(self._targets)
+
+    def after_step(self, physics):
+        cell = physics.cell(self.grid)
+        # A wall cell without a reported contact cannot happen with box walls; checked anyway.
+        if physics.touched_wall() or cell is None or self.grid.walls[cell]:
+            self._reward, self._done, self.hit_wall = WALL_REWARD, True, True
+            return
+        distance = int(self.distances[cell])
+        self._reward = float(self._distance - distance)
+        self._distance = distance
+        self._done = cell == self.grid.target
+
+    def action_spec(self, physics):
+        return common.action_spec(self._n_links)
+
+    def observation_spec(self, physics):
+        return {"state": specs.DiscreteArray(self.grid.n_cells, dtype=np.int64, name="state"),
+                **common.extra_observation_specs(self._n_links)}
+
+    def get_observation(self, physics):
+        # Outside the map (the episode is then over) the nearest cell stands in.
+        x0, x1, y0, y1 = self.grid.bounds()
+        x, y = physics.end_effector_position()
+        eps = 1e-9 * self.grid.cell_size
+        cell = self.grid.cell_of((np.clip(x, x0 + eps, x1 - eps), np.clip(y, y0 + eps, y1 - eps)))
+        return {"state": np.int64(self.grid.index(cell)), **common.extra_observations(physics)}
+
+    def get_reward(self, physics):
+        return self._reward
+
+    def get_termination(self, physics):
+        return 0.0 if self._done else None
+
+    @property
+    def distance(self) -> int:
+        """BFS distance of the end effector's cell at the last decision (SPEC.md §3)."""
+        return self._distance
