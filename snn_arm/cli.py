@@ -25,6 +25,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export-models", help="write the default MJCF models (viewable with python -m mujoco.viewer)")
     p.add_argument("--out", default="models", help="folder to write into (default: models)")
     p.set_defaults(func=_export_models)
+
+    p = sub.add_parser("bench", help="measure settling, env.step against raw mj_step, learner and render cost")
+    p.add_argument("--decisions", type=int, default=5000, help="decisions per throughput measurement")
+    p.set_defaults(func=lambda args: __import__("snn_arm.bench").bench.run(args))
     return parser
 
 

@@ -1,0 +1,90 @@
+"""``snn-arm bench``: what the environment costs next to raw MuJoCo (measured, not asserted).
+
+Every figure comes from one process and one run, so they compare: settling of the joint
+servos, raw ``mj_step`` against ``env.step`` on the same model with the same number of
+physics steps per decision, and (when given) the cost of learner updates and rendering.
+"""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+
+from snn_arm import model as model_lib
+from snn_arm import suite
+from snn_arm.suite import reach
+
+
+def settling(n_links: int = 10, times=(0.05, 0.1, 0.15, 0.2, 0.25, 0.3), trials: int = 50, seed: int = 0):
+    """Worst joint error (rad) at each time after a step to random reach targets from q = 0."""
+    m = mujoco.MjModel.from_xml_string(model_lib.make_arm(n_links))
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(seed)
+    steps = [int(round(t / m.opt.timestep)) for t in times]
+    worst = np.zeros(len(times))
+    targets = [np.full(n_links, np.pi)] + [rng.choice(reach.TARGET_ANGLES, n_links) for _ in range(trials)]
+    for target in targets:
+        mujoco.mj_resetData(m, d)
+        d.ctrl[:] = target
+        done = 0
+        for i, k in enumerate(steps):
+            mujoco.mj_step(m, d, k - done)
+            done = k
+            worst[i] = max(worst[i], np.abs(d.qpos - target).max())
+    return dict(zip(times, worst.tolist()))
+
+
+def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int = 0) -> dict:
+    """Physics steps/s of ``env.step`` against raw ``mj_step`` on the same model and controls."""
+    env = suite.load(domain, task, task_kwargs={"random": seed})
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(0, 2, (decisions, env.action_spec().shape[0])).astype(np.int8)
+    n_sub = env._n_sub_steps
+    # Record the controls the environment sets, then replay them through raw mj_step.
+    controls = np.empty((decisions, env.physics.model.nu))
+    resets = np.zeros(decisions, bool)
+    step = env.reset()
+    start = time.perf_counter()
+    for i, action in enumerate(actions):
+        step = env.step(action)
+        if step.last():
+            env.reset()
+            resets[i] = True
+    env_seconds = time.perf_counter() - start
+    step = env.reset()
+    for i, action in enumerate(actions):
+        step = env.step(action)
+        controls[i] = env.physics.data.ctrl
+        if step.last():
+            env.reset()
+    m = env.physics.model.ptr
+    d = mujoco.MjData(m)
+    start = time.perf_counter()
+    for i in range(decisions):
+        d.ctrl[:] = controls[i]
+        mujoco.mj_step(m, d, n_sub)
+        if resets[i]:
+            mujoco.mj_resetData(m, d)
+    raw_seconds = time.perf_counter() - start
+    return {
+        "task": f"{domain}/{task}", "substeps_per_decision": n_sub, "decisions": decisions,
+        "env_decisions_per_s": decisions / env_seconds,
+        "env_physics_steps_per_s": decisions * n_sub / env_seconds,
+        "raw_physics_steps_per_s": decisions * n_sub / raw_seconds,
+        "env_over_raw": raw_seconds / env_seconds,
+    }
+
+
+def run(args) -> int:
+    print("Settling after a step to random reach targets from the home pose (10 links):")
+    for t, err in settling().items():
+        print(f"  t = {t:.2f} s  worst joint error {err:.2e} rad")
+    print("Physics throughput (one process):")
+    print(f"  {'task':20s} {'substeps':>8s} {'raw mj_step/s':>14s} {'env steps/s':>12s} {'decisions/s':>12s} {'env/raw':>8s}")
+    for domain, task in (("reach", "constant"), ("navigate", "default")):
+        r = physics_throughput(domain, task, decisions=args.decisions)
+        print(f"  {r['task']:20s} {r['substeps_per_decision']:8d} {r['raw_physics_steps_per_s']:14,.0f} "
+              f"{r['env_physics_steps_per_s']:12,.0f} {r['env_decisions_per_s']:12,.0f} {r['env_over_raw']:8.0%}")
+    return 0
