@@ -19,12 +19,37 @@ def _export_models(args) -> int:
     return 0
 
 
+def _run(args) -> int:
+    from snn_arm import experiment
+
+    spec = experiment.load_spec(args.spec, runs=args.runs, episodes=args.episodes, seed=args.seed)
+    out = pathlib.Path(args.out or pathlib.Path("results") / spec.name)
+    with experiment.interrupt_message(out):
+        results = experiment.run_spec(spec, out, workers=args.workers, resume=args.resume)
+    print(f"{spec.name}: {spec.runs} runs x {spec.episodes} episodes per method, "
+          f"final distance over the last {results['last5_episodes']} episodes (mean +- std over runs):")
+    for name, m in results["methods"].items():
+        print(f"  {name:28s} {m['last5_final_distance_mean']:8.3f} +- {m['last5_final_distance_std']:.3f}")
+    print(f"results: {out / 'results.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="snn-arm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("export-models", help="write the default MJCF models (viewable with python -m mujoco.viewer)")
     p.add_argument("--out", default="models", help="folder to write into (default: models)")
     p.set_defaults(func=_export_models)
+
+    p = sub.add_parser("run", help="run an experiment spec (tasks/*.toml): every method x run")
+    p.add_argument("spec", help="a spec file, e.g. tasks/fig5_2_constant.toml")
+    p.add_argument("--out", help="results folder (default: results/<spec name>)")
+    p.add_argument("--runs", type=int, help="override the spec's number of runs")
+    p.add_argument("--episodes", type=int, help="override the spec's episodes per run")
+    p.add_argument("--seed", type=int, help="override the spec's seed")
+    p.add_argument("--workers", type=int, help="parallel processes (default: one per core)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    p.set_defaults(func=_run)
 
     p = sub.add_parser("bench", help="measure settling, env.step against raw mj_step, learner and render cost")
     p.add_argument("--decisions", type=int, default=5000, help="decisions per throughput measurement")

@@ -117,8 +117,8 @@ def _base_turn(n_links, sign=1):
 def test_navigate_reward_is_the_drop_in_distance():
     env = suite.load("navigate", "default")
     step = env.reset()
-    assert env.task.distance == 13
-    d_prev = env.task.distance
+    assert env.task.distance_to_target() == 13
+    d_prev = env.task.distance_to_target()
     for _ in range(8):
         step = env.step(_base_turn(10))
         cell = env.physics.cell(env.task.grid)

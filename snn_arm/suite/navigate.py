@@ -123,7 +123,10 @@ class Navigate(base.Task):
     def get_termination(self, physics):
         return 0.0 if self._done else None
 
-    @property
-    def distance(self) -> int:
-        """BFS distance of the end effector's cell at the last decision (SPEC.md §3)."""
+    def distance_to_target(self, physics=None) -> int:
+        """BFS distance d of the end effector's cell at the last decision (SPEC.md §3);
+        after a wall touch, that of the last cell before it."""
         return self._distance
+
+    def target_hit(self, physics=None) -> bool:
+        return self._done and not self.hit_wall

@@ -22,6 +22,7 @@ VALUES = (np.pi / 2, np.pi, 3 * np.pi / 2, 2 * np.pi)
 TARGET_ANGLES = np.array([np.pi / 2, np.pi, -np.pi / 2, 0.0])
 SETTLE_TIME = 0.2  # s of physics per decision; see the settling measurement in the README
 N_STATE_BITS = 20
+HIT_RADIUS = 0.5  # link lengths
 
 SUITE = containers.TaggedTasks()
 
@@ -91,6 +92,7 @@ class Reach(base.Task):
         self._n_state_bits = n_state_bits
         self._label = _LABELS[name]
         self._reach = n_links * link_length
+        self._link_length = link_length
         self._state = None
         self._target = None
 
@@ -134,3 +136,12 @@ class Reach(base.Task):
 
     def get_termination(self, physics):
         return 0.0  # one decision per episode
+
+    def distance_to_target(self, physics) -> float:
+        """Euclidean distance from the end effector to the target."""
+        return float(np.linalg.norm(physics.end_effector_position() - self._target))
+
+    def target_hit(self, physics) -> bool:
+        """The EE is on the target. Quarter-turn joints put the EE on the lattice of link
+        lengths, so any pose is either on the target or at least one link away."""
+        return self.distance_to_target(physics) < HIT_RADIUS * self._link_length
