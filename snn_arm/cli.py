@@ -34,6 +34,24 @@ def _run(args) -> int:
     return 0
 
 
+def _reproduce(args) -> int:
+    from snn_arm import experiment, report
+
+    out = pathlib.Path(args.out)
+    with experiment.interrupt_message(out):
+        path = report.reproduce(out, tasks_dir=args.tasks, quick=args.quick, runs=args.runs,
+                                episode_scale=args.episode_scale, workers=args.workers, resume=args.resume)
+    print(path.read_text().split("## Figure")[0])
+    print(f"report: {path}")
+    return 0
+
+
+def _bench(args) -> int:
+    from snn_arm import bench
+
+    return bench.run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="snn-arm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -51,9 +69,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.set_defaults(func=_run)
 
+    p = sub.add_parser("reproduce", help="run every chapter-5 spec, make the figures and write REPORT.md")
+    p.add_argument("--quick", action="store_true", help="a scaled-down first look (3 runs, 1/10 of the episodes)")
+    p.add_argument("--out", default="results/reproduce", help="output folder (default: results/reproduce)")
+    p.add_argument("--tasks", default="tasks", help="folder of the specs (default: tasks)")
+    p.add_argument("--runs", type=int, help="override every spec's runs")
+    p.add_argument("--episode-scale", type=float, help="multiply every spec's episodes by this")
+    p.add_argument("--workers", type=int, help="parallel processes (default: one per core)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted reproduction in --out")
+    p.set_defaults(func=_reproduce)
+
     p = sub.add_parser("bench", help="measure settling, env.step against raw mj_step, learner and render cost")
     p.add_argument("--decisions", type=int, default=5000, help="decisions per throughput measurement")
-    p.set_defaults(func=lambda args: __import__("snn_arm.bench").bench.run(args))
+    p.set_defaults(func=_bench)
     return parser
 
 

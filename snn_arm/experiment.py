@@ -227,7 +227,7 @@ def run_path(out: pathlib.Path, method: Method, run: int) -> pathlib.Path:
     return out / "runs" / method.slug / f"run_{run}.npz"
 
 
-def _atomic_write(path: pathlib.Path, write) -> None:
+def atomic_write(path: pathlib.Path, write) -> None:
     """Writes through a temporary file and renames it, so no file is ever half-written."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -285,7 +285,7 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
             state = {"episode": n, "learner": learner, "eval_rng": eval_rng, "log": log, "evals": evals,
                      "snapshots": snapshots, "elapsed": elapsed + time.perf_counter() - began,
                      "env_random": env.task.random.get_state(), "eval_random": eval_env.task.random.get_state()}
-            _atomic_write(ckpt, lambda f: pickle.dump(state, f))
+            atomic_write(ckpt, lambda f: pickle.dump(state, f))
             last_ckpt = time.perf_counter()
     elapsed += time.perf_counter() - began
     network = learner.network
@@ -303,7 +303,7 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
         seeds=np.array([seeds["env"], seeds["eval"], seeds["learner"]], np.uint64),
         wall_time=np.array(elapsed),
     )
-    _atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+    atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
     ckpt.unlink(missing_ok=True)
     return path
 
@@ -354,7 +354,7 @@ def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, 
             raise ValueError(f"{out} holds results of a different spec (fields differ: {', '.join(diff)}); "
                              "choose another --out")
     else:
-        _atomic_write(spec_file, lambda f: f.write(json.dumps(spec.to_dict(), indent=1).encode()))
+        atomic_write(spec_file, lambda f: f.write(json.dumps(spec.to_dict(), indent=1).encode()))
     jobs = [(k, r) for k in range(len(spec.methods)) for r in range(spec.runs)
             if not run_path(out, spec.methods[k], r).exists()]
     workers = min(workers or os.cpu_count() or 1, max(1, len(jobs)))
@@ -427,7 +427,7 @@ def summarise(spec: Spec, out, elapsed: float | None = None) -> dict:
         "cpu_time_of_runs": float(sum(sum(m["wall_time_per_run"]) for m in methods.values())),
         "last5_episodes": tail, "methods": methods,
     }
-    _atomic_write(out / "results.json", lambda f: f.write(json.dumps(results).encode()))
+    atomic_write(out / "results.json", lambda f: f.write(json.dumps(results).encode()))
     return results
 
 

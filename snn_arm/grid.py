@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
+import math
 
 import numpy as np
 
@@ -80,22 +82,34 @@ class Grid:
         row, col = cell
         return np.array([(col - self.base[1]) * self.cell_size, (self.base[0] - row) * self.cell_size])
 
-    def bounds(self) -> tuple[float, float, float, float]:
-        """(x_min, x_max, y_min, y_max) of the whole map."""
+    @functools.cached_property
+    def _bounds(self) -> tuple[float, float, float, float]:
         rows, cols = self.shape
         x_min = -(self.base[1] + 0.5) * self.cell_size
         y_max = (self.base[0] + 0.5) * self.cell_size
         return x_min, x_min + cols * self.cell_size, y_max - rows * self.cell_size, y_max
 
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the whole map."""
+        return self._bounds
+
+    def _row_col(self, point) -> tuple[int, int]:
+        x_min, _, _, y_max = self._bounds
+        return math.floor((y_max - point[1]) / self.cell_size), math.floor((point[0] - x_min) / self.cell_size)
+
     def cell_of(self, point) -> Cell | None:
         """The cell holding an (x, y) point, or None outside the map."""
-        x_min, _, _, y_max = self.bounds()
-        col = int(np.floor((point[0] - x_min) / self.cell_size))
-        row = int(np.floor((y_max - point[1]) / self.cell_size))
+        row, col = self._row_col(point)
         rows, cols = self.shape
         if 0 <= row < rows and 0 <= col < cols:
             return row, col
         return None
+
+    def nearest_cell(self, point) -> Cell:
+        """The cell holding the point, or the map's cell nearest to it when outside."""
+        row, col = self._row_col(point)
+        rows, cols = self.shape
+        return min(max(row, 0), rows - 1), min(max(col, 0), cols - 1)
 
     def index(self, cell: Cell) -> int:
         """The state index of a cell (row-major), as used by the navigate task."""

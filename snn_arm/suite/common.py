@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 
 import mujoco
@@ -32,6 +33,18 @@ class Physics(dm_mujoco.Physics):
     def joint_angles(self) -> np.ndarray:
         """The relative joint angles q (radians)."""
         return self.data.ptr.qpos.copy()
+
+    @contextlib.contextmanager
+    def reset_context(self):
+        """dm_control's reset, minus its Python overhead: one-step reach episodes reset at
+        every decision. Controls are zero after the reset, so forward needs no masking;
+        kinematics are computed before the task's initialisation, which reads them."""
+        m, d = self.model.ptr, self.data.ptr
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_kinematics(m, d)
+        yield self
+        with self.check_invalid_state():
+            mujoco.mj_forward(m, d)
 
     def touched_wall(self) -> bool:
         """Whether a wall was touched at any physics step of the last ``step`` call."""

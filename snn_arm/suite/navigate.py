@@ -77,13 +77,15 @@ class Navigate(base.Task):
         self._distance = 0
         self._reward = 0.0
         self._done = False
+        self._state = 0
         self.hit_wall = False
 
     def initialize_episode(self, physics):
         self._targets = np.zeros(self._n_links)
         physics.data.mocap_pos[0, :2] = self.grid.cell_center(self.grid.target)
         super().initialize_episode(physics)
-        self._distance = int(self.distances[physics.cell(self.grid)])
+        cell = physics.cell(self.grid)
+        self._distance, self._state = int(self.distances[cell]), self.grid.index(cell)
         self._reward, self._done, self.hit_wall = 0.0, False, False
 
     def before_step(self, action, physics):
@@ -92,7 +94,10 @@ class Navigate(base.Task):
         physics.set_control(self._targets)
 
     def after_step(self, physics):
-        cell = physics.cell(self.grid)
+        ee = physics.end_effector_position()
+        cell = self.grid.cell_of(ee)
+        # Outside the map (the episode is then over) the nearest cell stands in as the state.
+        self._state = self.grid.index(cell if cell is not None else self.grid.nearest_cell(ee))
         # A wall cell without a reported contact cannot happen with box walls; checked anyway.
         if physics.touched_wall() or cell is None or self.grid.walls[cell]:
             self._reward, self._done, self.hit_wall = WALL_REWARD, True, True
@@ -110,12 +115,7 @@ class Navigate(base.Task):
                 **common.extra_observation_specs(self._n_links)}
 
     def get_observation(self, physics):
-        # Outside the map (the episode is then over) the nearest cell stands in.
-        x0, x1, y0, y1 = self.grid.bounds()
-        x, y = physics.end_effector_position()
-        eps = 1e-9 * self.grid.cell_size
-        cell = self.grid.cell_of((np.clip(x, x0 + eps, x1 - eps), np.clip(y, y0 + eps, y1 - eps)))
-        return {"state": np.int64(self.grid.index(cell)), **common.extra_observations(physics)}
+        return {"state": np.int64(self._state), **common.extra_observations(physics)}
 
     def get_reward(self, physics):
         return self._reward

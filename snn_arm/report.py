@@ -1,0 +1,263 @@
+"""``snn-arm reproduce``: run every chapter-5 spec, make the figures, write REPORT.md.
+
+Each claim of SPEC.md §7 gets a verdict computed from the result files by the rules in
+``CLAIM_RULES`` (fixed before any full run was looked at; nothing is typed by hand).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import time
+
+import numpy as np
+
+from snn_arm import experiment
+
+QUICK = {"runs": 3, "episode_scale": 0.1}  # a first look: minutes on 2 cores, not the thesis's settings
+
+# The verdict rules, stated once; the report prints them beside the verdicts.
+KEEPS_TOLERANCE = 0.5      # "keeps its performance": binary no worse than constant by more than this (link lengths)
+HIT_CONSTANTLY = 0.9       # "hits the target constantly": sampled hit rate over the last 5 % of episodes
+LEARNED = 0.9              # a complex target rule "is learned": sampled hit rate over the last 5 %
+ABOUT_EQUAL = 1.5          # "about equally": the worse of two is within this factor of the better
+NEARLY = 2.0               # "nearly the other": mean greedy distance to the missed target, link lengths
+NAVIGATE_NEAR = 2.0        # "shrinks towards 0": last-5 % mean BFS distance at most this many cells ...
+NAVIGATE_SHRINK = 0.5      # ... and at most this fraction of the first-5 % mean
+NAVIGATE_WALLS = 0.1       # "without hitting walls": wall-hit rate over the last 5 % of episodes
+CLAIM_RULES = f"""\
+- *Claim 1*: VF global has the lowest final distance (mean over the last 5 % of episodes) on reach/constant,
+  and its sampled episodes hit the target at least {HIT_CONSTANTLY:.0%} of the time over the last 5 %; VF local
+  has the second-lowest; CMA-ES and REINFORCE are both worse than VF local and within a factor {ABOUT_EQUAL}
+  of each other.
+- *Claim 2*: on fig 5.3's runs, each VF method's softmax variant has a lower final distance than its
+  epsilon-greedy variant.
+- *Claim 3*: on reach/binary, every Hebbian method's final distance is at most {KEEPS_TOLERANCE} above its
+  reach/constant value, and CMA-ES's is more than {KEEPS_TOLERANCE} above.
+- *Claim 4*: complex_constant, complex_bit and complex_or each reach a sampled hit rate of at least
+  {LEARNED:.0%} over the last 5 %; complex_xor does not; and the final greedy policy of every XOR run hits
+  one target (mean distance < 0.5) and gets within {NEARLY} of the other.
+- *Claim 5*: on navigate, the mean final BFS distance over the last 5 % of episodes is at most
+  {NAVIGATE_NEAR} cells and at most {NAVIGATE_SHRINK:.0%} of the first 5 %'s; the wall-hit rate over the last 5 %
+  is at most {NAVIGATE_WALLS:.0%}; and every run has at least one episode that reaches the target.
+"""
+
+
+def scaled(spec: experiment.Spec, runs: int | None, episode_scale: float | None) -> experiment.Spec:
+    """The spec with fewer runs or episodes (never below 1 of each)."""
+    changes = {}
+    if runs is not None:
+        changes["runs"] = runs
+    if episode_scale is not None:
+        episodes = max(1, int(round(spec.episodes * episode_scale)))
+        changes.update(episodes=episodes, eval_every=max(1, episodes // 100))
+    return dataclasses.replace(spec, **changes)
+
+
+def find_specs(tasks_dir) -> list[pathlib.Path]:
+    paths = sorted(pathlib.Path(tasks_dir).glob("*.toml"), key=_figure_order)
+    if not paths:
+        raise FileNotFoundError(f"no specs in {tasks_dir}/*.toml: run from the repository root or pass --tasks")
+    return paths
+
+
+def _figure_order(path: pathlib.Path):
+    # The thesis's order: by figure number (fig5_12 after fig5_7), then by name.
+    numbers = [int(n) for n in path.stem.split("_")[1:3] if n.isdigit()]
+    return numbers, path.stem
+
+
+def reproduce(out, tasks_dir="tasks", quick=False, runs=None, episode_scale=None, workers=None, resume=False,
+              progress_bar=True) -> pathlib.Path:
+    """Runs every spec into ``out/<spec>``, makes the figures, writes ``out/REPORT.md``."""
+    from snn_arm import plots
+
+    out = pathlib.Path(out)
+    if quick:
+        runs = QUICK["runs"] if runs is None else runs
+        episode_scale = QUICK["episode_scale"] if episode_scale is None else episode_scale
+    specs = [scaled(experiment.load_spec(p), runs, episode_scale) for p in find_specs(tasks_dir)]
+    started = time.perf_counter()
+    for spec in specs:
+        experiment.run_spec(spec, out / spec.name, workers=workers, resume=resume, progress_bar=progress_bar)
+    for spec in specs:
+        plots.make_figures(out / spec.name)
+    complex_dirs = [out / s.name for s in specs if s.task.startswith("complex_")]
+    if complex_dirs:
+        plots.learning_curves_figure(complex_dirs, out / "fig5_8_complex.png",
+                                     labels=[d.name.split("complex_")[-1] for d in complex_dirs])
+    label = ("QUICK RUN: a scaled-down first look "
+             f"({runs} runs, {episode_scale:g} x the thesis's episodes), not the thesis's settings"
+             if quick or runs is not None or episode_scale is not None else
+             "Full run with the thesis's settings (SPEC.md §6)")
+    path = write_report(out, specs, label, reproduce_seconds=time.perf_counter() - started)
+    return path
+
+
+# --- numbers behind the verdicts -----------------------------------------------------
+
+def _results(out, spec):
+    return json.loads((pathlib.Path(out) / spec.name / "results.json").read_text())
+
+
+def greedy_by_target(out, spec: experiment.Spec, method: experiment.Method, episodes: int = 200) -> np.ndarray:
+    """Per run, the final greedy policy's mean distance to the (+R, 0) and to the (-R, 0)
+    target, over ``episodes`` states drawn with a fixed evaluation seed: shape (runs, 2)."""
+    rows = []
+    for r, run in enumerate(experiment.load_runs(pathlib.Path(out) / spec.name, method, spec.runs)):
+        env = experiment.make_env(spec, seed=10_000 + r)
+        network = experiment.make_learner(method, env, 0).network
+        act = experiment.greedy_policy(network, run["snapshots"][-1], np.random.default_rng(r))
+        by_target = {True: [], False: []}
+        for _ in range(episodes):
+            outcome = experiment.play_episode(env, act)
+            by_target[bool(env.task.target[0] > 0)].append(outcome["final_distance"])
+        rows.append([np.mean(by_target[True]) if by_target[True] else math.nan,
+                     np.mean(by_target[False]) if by_target[False] else math.nan])
+    return np.array(rows)
+
+
+def _last5(results, method_name):
+    return results["methods"][method_name]["last5_final_distance_mean"]
+
+
+def _by_learner(results, learner, activation="softmax"):
+    for name, m in results["methods"].items():
+        greedy = "epsilon" in m["params"]
+        if m["learner"] == learner and greedy == (activation == "epsilon_greedy"):
+            return name
+    raise KeyError(f"no {learner} ({activation}) method in {results['spec']['name']}")
+
+
+def _verdict(holds: bool) -> str:
+    return "**holds**" if holds else "**does not hold**"
+
+
+def claims(out, specs) -> list[tuple[str, str, str]]:
+    """(claim, verdict, evidence) for each claim of SPEC.md §7 whose results exist."""
+    by_name = {s.name: s for s in specs}
+    have = {s.name for s in specs if (pathlib.Path(out) / s.name / "results.json").exists()}
+    rows = []
+
+    def need(*names):
+        missing = [n for n in names if n not in have]
+        return missing
+
+    text = "On reach/constant, VF global beats all others and hits the target constantly; VF local is second; " \
+           "CMA-ES and REINFORCE stall at a local optimum, about equally."
+    if not need("fig5_2_constant"):
+        res = _results(out, by_name["fig5_2_constant"])
+        d = {lr: _last5(res, _by_learner(res, lr)) for lr in ("vf_global", "vf_local", "cma_es", "reinforce")}
+        hit = res["methods"][_by_learner(res, "vf_global")]["last5_hit_rate_mean"]
+        order = sorted(d, key=d.get)
+        worse, better = max(d["cma_es"], d["reinforce"]), min(d["cma_es"], d["reinforce"])
+        parts = [order[0] == "vf_global", hit >= HIT_CONSTANTLY, order[1] == "vf_local",
+                 better > d["vf_local"], worse <= ABOUT_EQUAL * better]
+        evidence = (f"final distance VF global {d['vf_global']:.3f}, VF local {d['vf_local']:.3f}, CMA-ES "
+                    f"{d['cma_es']:.3f}, REINFORCE {d['reinforce']:.3f}; VF global hit rate {hit:.1%}; "
+                    f"CMA-ES/REINFORCE ratio {worse / max(better, 1e-12):.2f}")
+        rows.append((text, _verdict(all(parts)), evidence))
+
+    text = "Softmax beats epsilon-greedy for both VF methods."
+    if not need("fig5_3_epsilon_greedy"):
+        res = _results(out, by_name["fig5_3_epsilon_greedy"])
+        pairs = {lr: (_last5(res, _by_learner(res, lr)), _last5(res, _by_learner(res, lr, "epsilon_greedy")))
+                 for lr in ("vf_local", "vf_global")}
+        evidence = "; ".join(f"{lr}: softmax {s:.3f} vs epsilon-greedy {e:.3f}" for lr, (s, e) in pairs.items())
+        rows.append((text, _verdict(all(s < e for s, e in pairs.values())), evidence))
+
+    text = "On reach/binary every Hebbian method keeps its performance; CMA-ES gets worse."
+    if not need("fig5_2_constant", "fig5_2_binary"):
+        const, binary = _results(out, by_name["fig5_2_constant"]), _results(out, by_name["fig5_2_binary"])
+        change = {lr: _last5(binary, _by_learner(binary, lr)) - _last5(const, _by_learner(const, lr))
+                  for lr in ("reinforce", "vf_local", "vf_global", "cma_es")}
+        holds = all(change[lr] <= KEEPS_TOLERANCE for lr in ("reinforce", "vf_local", "vf_global")) and \
+            change["cma_es"] > KEEPS_TOLERANCE
+        evidence = "change of final distance, binary minus constant: " + ", ".join(
+            f"{lr} {v:+.3f}" for lr, v in change.items())
+        rows.append((text, _verdict(holds), evidence))
+
+    text = "With complex states, constant/bit/OR targets are learned; XOR is not: the best the two-layer " \
+           "network finds hits one target and nearly the other."
+    names = ["fig5_4_complex_constant", "fig5_5_complex_bit", "fig5_6_complex_or", "fig5_7_complex_xor"]
+    if not need(*names):
+        hits = {}
+        for n in names:
+            res = _results(out, by_name[n])
+            hits[n.split("complex_")[1]] = res["methods"][_by_learner(res, "vf_global")]["last5_hit_rate_mean"]
+        xor_spec = by_name["fig5_7_complex_xor"]
+        per_target = greedy_by_target(out, xor_spec, xor_spec.methods[0])
+        one_and_nearly = all(np.nanmin(row) < 0.5 and np.nanmax(row) <= NEARLY for row in per_target)
+        holds = all(hits[k] >= LEARNED for k in ("constant", "bit", "or")) and hits["xor"] < LEARNED \
+            and one_and_nearly
+        evidence = ("sampled hit rate over the last 5 %: " + ", ".join(f"{k} {v:.1%}" for k, v in hits.items())
+                    + "; XOR final greedy mean distance to (+R,0) / (-R,0) per run: "
+                    + ", ".join(f"{a:.2f}/{b:.2f}" for a, b in per_target))
+        rows.append((text, _verdict(holds), evidence))
+
+    text = "On navigate, the final distance shrinks towards 0 over 1000 episodes without hitting walls, and " \
+           "some episodes hit the target in every run."
+    if not need("fig5_12_navigate"):
+        spec = by_name["fig5_12_navigate"]
+        runs = experiment.load_runs(pathlib.Path(out) / spec.name, spec.methods[0], spec.runs)
+        tail = max(1, math.ceil(0.05 * spec.episodes))
+        first = np.mean([r["final_distance"][:tail].mean() for r in runs])
+        last = np.mean([r["final_distance"][-tail:].mean() for r in runs])
+        walls = np.mean([r["wall_hit"][-tail:].mean() for r in runs])
+        runs_with_hits = sum(bool(r["hit"].any()) for r in runs)
+        holds = last <= NAVIGATE_NEAR and last <= NAVIGATE_SHRINK * first and walls <= NAVIGATE_WALLS \
+            and runs_with_hits == len(runs)
+        evidence = (f"mean final BFS distance first 5 % {first:.2f}, last 5 % {last:.2f} cells; wall-hit rate "
+                    f"last 5 % {walls:.1%}; runs with a target hit {runs_with_hits}/{len(runs)}")
+        rows.append((text, _verdict(holds), evidence))
+    return rows
+
+
+# --- the report ----------------------------------------------------------------------
+
+def _fmt_hits(hits):
+    return ", ".join("-" if h is None else str(h) for h in hits)
+
+
+def write_report(out, specs, label: str, reproduce_seconds: float | None = None) -> pathlib.Path:
+    out = pathlib.Path(out)
+    lines = ["# Reproduction of the thesis's chapter 5 on MuJoCo physics", "", f"> {label}", ""]
+    if reproduce_seconds is not None:
+        lines += [f"Wall time of this reproduction: {reproduce_seconds / 60:.1f} min "
+                  "(runs skipped by --resume not included).", ""]
+    lines += ["Final distance: Euclidean distance of the end effector to the target at the end of the episode "
+              "(reach, in link lengths) or the BFS distance of its cell (navigate, in cells), averaged over the "
+              "last 5 % of each run's episodes; mean +- std over runs. *First greedy hit*: the first "
+              "evaluation (every `eval_every` episodes) at which the greedy policy hit the target in every "
+              "evaluation episode, per run ('-': never).", "", "## Claims (SPEC.md §7)", ""]
+    for text, verdict, evidence in claims(out, specs):
+        lines += [f"- {text} — {verdict}: {evidence}"]
+    lines += ["", "How the verdicts are decided:", "", CLAIM_RULES, ""]
+    for spec in specs:
+        folder = out / spec.name
+        if not (folder / "results.json").exists():
+            lines += [f"## {spec.title}", "", "not run", ""]
+            continue
+        res = json.loads((folder / "results.json").read_text())
+        lines += [f"## Figure {spec.figure}: {spec.title}", "",
+                  f"`{spec.name}`: {spec.runs} runs x {spec.episodes} episodes, seed {spec.seed}.", "",
+                  "| method | hyperparameters | final distance | sampled hit rate | wall-hit rate | "
+                  "first greedy hit per run | wall time per run |",
+                  "|---|---|---|---|---|---|---|"]
+        for name, m in res["methods"].items():
+            params = ", ".join(f"{k} {v}" for k, v in m["params"].items())
+            lines.append(
+                f"| {name} | {params} | {m['last5_final_distance_mean']:.3f} +- {m['last5_final_distance_std']:.3f} "
+                f"| {m['last5_hit_rate_mean']:.1%} | {m['last5_wall_hit_rate_mean']:.1%} "
+                f"| {_fmt_hits(m['first_greedy_hit_episode'])} | {np.mean(m['wall_time_per_run']):.1f} s |")
+        lines.append("")
+        for png in sorted(folder.glob("figures/*.png")) + sorted(folder.glob("*.png")):
+            lines.append(f"![{png.stem}]({png.relative_to(out).as_posix()})")
+        lines.append("")
+    if (out / "fig5_8_complex.png").exists():
+        lines += ["## Figure 5.8: the complex-state tasks together", "", "![fig5_8](fig5_8_complex.png)", ""]
+    path = out / "REPORT.md"
+    experiment.atomic_write(path, lambda f: f.write("\n".join(lines).encode()))
+    return path
