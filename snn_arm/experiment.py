@@ -28,6 +28,7 @@ import pathlib
 import pickle
 import platform
 import re
+import signal
 import sys
 import time
 import tomllib
@@ -367,6 +368,10 @@ def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, 
             for k, r in jobs:
                 run_job(spec, k, r, out, bar.update)
         else:
+            # One BLAS thread per worker: the workers already fill the cores, and threaded
+            # eigendecompositions (CMA-ES) would fight over them. Children inherit this.
+            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+                os.environ.setdefault(var, "1")
             # spawn, not fork: workers start clean of the parent's MuJoCo/GL state.
             ctx = multiprocessing.get_context("spawn")
             counter = ctx.Value("q", 0)
@@ -431,10 +436,18 @@ def summarise(spec: Spec, out, elapsed: float | None = None) -> dict:
     return results
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # so `kill` unwinds like Ctrl-C: the pool's exit stops its workers
+
+
 @contextlib.contextmanager
 def interrupt_message(out):
+    """Ctrl-C or SIGTERM: stop the workers, keep what is finished, say how to resume."""
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         yield
     except KeyboardInterrupt:
         print(f"\ninterrupted: finished runs are kept in {out}; continue with --resume", file=sys.stderr)
         raise SystemExit(130) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
