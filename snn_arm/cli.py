@@ -46,6 +46,17 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _plot(args) -> int:
+    from snn_arm import plots
+
+    for d in args.dirs:
+        for path in plots.make_figures(d):
+            print(path)
+    if args.combined:
+        print(plots.learning_curves_figure(args.dirs, args.combined, labels=args.labels))
+    return 0
+
+
 def _bench(args) -> int:
     from snn_arm import bench
 
@@ -68,6 +79,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="parallel processes (default: one per core)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.set_defaults(func=_run)
+
+    p = sub.add_parser("plot", help="make the figures of results folders (into DIR/figures/), no re-training")
+    p.add_argument("dirs", nargs="+", metavar="DIR", help="a results folder of `snn-arm run`")
+    p.add_argument("--combined", metavar="PATH",
+                   help="also draw all folders' learning curves into one figure (e.g. thesis fig 5.8)")
+    p.add_argument("--labels", nargs="+", help="one legend label per DIR for --combined")
+    p.set_defaults(func=_plot)
 
     p = sub.add_parser("reproduce", help="run every chapter-5 spec, make the figures and write REPORT.md")
     p.add_argument("--quick", action="store_true", help="a scaled-down first look (3 runs, 1/10 of the episodes)")
