@@ -77,6 +77,37 @@ def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int 
     }
 
 
+def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: int = 3000, seed: int = 0) -> dict:
+    """Microseconds per decision of ``env.step`` and of the learner's act + observe on the
+    same observations (recorded first, so the two are timed apart)."""
+    from snn_arm import learners, network
+
+    env = suite.load(domain, task, task_kwargs={"random": seed})
+    rng = np.random.default_rng(seed)
+    actions = rng.integers(0, 2, (decisions, env.action_spec().shape[0])).astype(np.int8)
+    observations, rewards, lasts = [], [], []
+    step = env.reset()
+    start = time.perf_counter()
+    for action in actions:
+        observations.append(step.observation)
+        step = env.step(action)
+        rewards.append(step.reward)
+        lasts.append(step.last())
+        if step.last():
+            step = env.reset()
+    env_seconds = time.perf_counter() - start
+    agent = learners.make(learner, network.Network(env.observation_spec(), env.action_spec()), params, seed=seed)
+    start = time.perf_counter()
+    for observation, reward, last in zip(observations, rewards, lasts):
+        agent.act(observation)
+        agent.observe(reward, last)
+    learner_seconds = time.perf_counter() - start
+    return {"task": f"{domain}/{task}", "learner": learner,
+            "env_us_per_decision": 1e6 * env_seconds / decisions,
+            "learner_us_per_decision": 1e6 * learner_seconds / decisions,
+            "learner_over_env": learner_seconds / env_seconds}
+
+
 def run(args) -> int:
     print("Settling after a step to random reach targets from the home pose (10 links):")
     for t, err in settling().items():
@@ -87,4 +118,14 @@ def run(args) -> int:
         r = physics_throughput(domain, task, decisions=args.decisions)
         print(f"  {r['task']:20s} {r['substeps_per_decision']:8d} {r['raw_physics_steps_per_s']:14,.0f} "
               f"{r['env_physics_steps_per_s']:12,.0f} {r['env_decisions_per_s']:12,.0f} {r['env_over_raw']:8.0%}")
+    print("Learner cost per decision (act + observe), against env.step (reset included):")
+    print(f"  {'task':20s} {'learner':10s} {'env.step us':>12s} {'learner us':>11s} {'learner/env':>12s}")
+    for domain, task, learner, params in (("reach", "constant", "vf_global", {}),
+                                          ("reach", "constant", "reinforce", {}),
+                                          ("reach", "constant", "cma_es", {}),
+                                          ("reach", "complex_xor", "vf_global", {"alpha": 0.002}),
+                                          ("navigate", "default", "vf_global", {"alpha": 0.001, "beta": 50.0})):
+        r = learner_cost(domain, task, learner, params, decisions=args.decisions)
+        print(f"  {r['task']:20s} {learner:10s} {r['env_us_per_decision']:12.1f} "
+              f"{r['learner_us_per_decision']:11.1f} {r['learner_over_env']:12.0%}")
     return 0

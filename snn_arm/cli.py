@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import os
 import pathlib
 import sys
+
+# Small matrices only: one BLAS thread is fastest, and parallel runs already fill the
+# cores. Set before numpy loads (the subcommands import it lazily).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 
 def _export_models(args) -> int:

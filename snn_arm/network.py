@@ -71,8 +71,8 @@ class Network:
 
     def state(self, observation) -> np.ndarray:
         """Indices of the active state neurons (one per population) for an observation."""
-        return np.concatenate([firsts + (np.asarray(observation[key]).reshape(-1) - low)
-                               for key, firsts, low in self._state_entries])
+        active = [firsts + (np.asarray(observation[key]).reshape(-1) - low) for key, firsts, low in self._state_entries]
+        return active[0] if len(active) == 1 else np.concatenate(active)
 
     def potentials(self, active_state: np.ndarray, theta: np.ndarray | None = None) -> np.ndarray:
         """``u_j = sum_i s_i theta_ij``, shaped (populations, neurons per population)."""
@@ -93,16 +93,20 @@ def softmax(u: np.ndarray, beta: float) -> np.ndarray:
 
     The row maximum is subtracted first, so it stays finite at any beta and |u|.
     """
-    z = beta * (u - u.max(axis=1, keepdims=True))
-    e = np.exp(z)
-    return e / e.sum(axis=1, keepdims=True)
+    z = u - u.max(axis=1, keepdims=True)
+    z *= beta
+    np.exp(z, out=z)
+    z /= z.sum(axis=1, keepdims=True)
+    return z
 
 
 def sample(rho: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One winner per population, drawn with probabilities ``rho`` (rows)."""
     cumulative = np.cumsum(rho, axis=1)
-    r = rng.random((rho.shape[0], 1)) * cumulative[:, -1:]
-    return (cumulative <= r).sum(axis=1).clip(max=rho.shape[1] - 1)
+    r = rng.random((rho.shape[0], 1))
+    r *= cumulative[:, -1:]  # rows sum to 1 up to rounding
+    # The winner is the first neuron whose cumulative probability exceeds r.
+    return np.minimum((cumulative <= r).sum(axis=1), rho.shape[1] - 1)
 
 
 def greedy(u: np.ndarray, rng: np.random.Generator) -> np.ndarray:

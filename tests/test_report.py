@@ -1,0 +1,88 @@
+import json
+import pathlib
+
+import pytest
+
+from snn_arm import experiment, report
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny_reproduction(tmp_path_factory):
+    """Every thesis spec at 1 run and 1/500 of its episodes (navigate: 2 episodes)."""
+    out = tmp_path_factory.mktemp("reproduce")
+    path = report.reproduce(out, tasks_dir=ROOT / "tasks", runs=1, episode_scale=0.002, workers=1,
+                            progress_bar=False)
+    return out, path
+
+
+def test_report_has_every_experiment_claim_and_figure(tiny_reproduction):
+    out, path = tiny_reproduction
+    text = path.read_text()
+    assert "QUICK RUN" in text and "1 runs, 0.002 x the thesis's episodes" in text
+    specs = [experiment.load_spec(p) for p in report.find_specs(ROOT / "tasks")]
+    for spec in specs:
+        assert f"Figure {spec.figure}: {spec.title}" in text
+        assert (out / spec.name / "results.json").exists()
+    claim_lines = [line for line in text.splitlines() if line.startswith("- ") and "— **" in line]
+    assert len(claim_lines) == 5
+    assert all(("**holds**" in line) != ("**does not hold**" in line) for line in claim_lines)
+    images = [line.split("](")[1].rstrip(")") for line in text.splitlines() if line.startswith("![")]
+    assert len(images) >= 2 * len(specs) and "fig5_8_complex.png" in images
+    for image in images:
+        assert (out / image).exists(), image
+    # Per-method table rows: mean +- std of the final distance and a wall time.
+    assert text.count(" +- ") >= sum(len(s.methods) for s in specs)
+
+
+def test_resume_reuses_the_runs(tiny_reproduction):
+    out, path = tiny_reproduction
+    stamps = {p: p.stat().st_mtime_ns for p in out.rglob("run_*.npz")}
+    report.reproduce(out, tasks_dir=ROOT / "tasks", runs=1, episode_scale=0.002, workers=1, resume=True,
+                     progress_bar=False)
+    assert stamps and all(p.stat().st_mtime_ns == t for p, t in stamps.items())
+
+
+def _fake_results(out, name, last5, hits=None):
+    """A results.json whose methods have the given last-5 % final distances."""
+    methods = {}
+    for method_name, (learner, params, distance) in last5.items():
+        methods[method_name] = {"learner": learner, "params": params, "last5_final_distance_mean": distance,
+                                "last5_hit_rate_mean": (hits or {}).get(method_name, 0.0)}
+    folder = out / name
+    folder.mkdir(parents=True)
+    (folder / "results.json").write_text(json.dumps({"spec": {"name": name}, "methods": methods}))
+
+
+def _constant(out, vf_global=0.1, vf_local=2.0, cma=6.0, reinforce=6.5, hit=0.95, name="fig5_2_constant"):
+    _fake_results(out, name, {
+        "VF global": ("vf_global", {"beta": 2.5}, vf_global), "VF local": ("vf_local", {"beta": 1.5}, vf_local),
+        "CMA-ES": ("cma_es", {"beta": 1.0}, cma), "REINFORCE": ("reinforce", {"beta": 1.0}, reinforce)},
+        hits={"VF global": hit})
+
+
+def _specs(*names):
+    return [experiment.load_spec(ROOT / "tasks" / f"{n}.toml") for n in names]
+
+
+@pytest.mark.parametrize("changes, holds", [
+    ({}, True),
+    ({"hit": 0.5}, False),                      # VF global does not hit constantly
+    ({"vf_local": 7.0}, False),                 # VF local not second
+    ({"cma": 2.5, "reinforce": 6.5}, False),    # CMA-ES and REINFORCE far apart
+    ({"vf_global": 3.0}, False),                # VF global not best
+])
+def test_claim_1_verdict_follows_the_numbers(tmp_path, changes, holds):
+    _constant(tmp_path, **changes)
+    rows = report.claims(tmp_path, _specs("fig5_2_constant"))
+    assert len(rows) == 1 and rows[0][1] == ("**holds**" if holds else "**does not hold**")
+
+
+@pytest.mark.parametrize("cma_binary, vf_binary, holds", [(8.0, 0.3, True), (6.2, 0.3, False), (8.0, 1.5, False)])
+def test_claim_3_verdict_follows_the_numbers(tmp_path, cma_binary, vf_binary, holds):
+    _constant(tmp_path)
+    _constant(tmp_path, vf_global=vf_binary, cma=cma_binary, name="fig5_2_binary")
+    rows = report.claims(tmp_path, _specs("fig5_2_constant", "fig5_2_binary"))
+    verdict = dict((text[:20], v) for text, v, _ in rows)["On reach/binary ever"]
+    assert verdict == ("**holds**" if holds else "**does not hold**")
