@@ -70,6 +70,8 @@ def _bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from snn_arm import render  # imports no MuJoCo: registering cannot fail on a broken GL
+
     parser = argparse.ArgumentParser(prog="snn-arm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("export-models", help="write the default MJCF models (viewable with python -m mujoco.viewer)")
@@ -85,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="parallel processes (default: one per core)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.set_defaults(func=_run)
+
+    render.add_parser(sub)
 
     p = sub.add_parser("plot", help="make the figures of results folders (into DIR/figures/), no re-training")
     p.add_argument("dirs", nargs="+", metavar="DIR", help="a results folder of `snn-arm run`")

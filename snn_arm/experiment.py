@@ -209,13 +209,6 @@ def play_episode(env, act, observe=None) -> dict:
             "hit": task.target_hit(env.physics), "steps": steps, "wall_hit": bool(getattr(task, "hit_wall", False))}
 
 
-def greedy_policy(network: net.Network, weights: np.ndarray, rng):
-    """The network's greedy policy under ``weights``: each population's top neuron."""
-    def act(observation):
-        return network.action(net.greedy(network.potentials(network.state(observation), weights), rng))
-    return act
-
-
 # --- one run -------------------------------------------------------------------------
 
 def run_seeds(spec: Spec, method: Method, run: int) -> dict:
@@ -275,7 +268,7 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
         if n in SNAPSHOT_EPISODES or n == spec.episodes:
             snapshots[n] = learner.weights.copy()
         if n % spec.eval_every == 0 or n == spec.episodes:
-            greedy = greedy_policy(learner.network, learner.weights, eval_rng)
+            greedy = learner.network.policy(learner.weights, eval_rng)
             outcomes = [play_episode(eval_env, greedy) for _ in range(spec.eval_episodes)]
             evals.append((n, np.mean([o["final_distance"] for o in outcomes]),
                           np.mean([o["hit"] for o in outcomes])))

@@ -25,7 +25,7 @@ ARMATURE = 1.0            # kg m^2, dominates the links' own inertia (LINK_MASS)
 KP = ARMATURE * OMEGA ** 2
 DAMPING = 2.0 * ARMATURE * OMEGA   # critical damping
 LINK_MASS = 1e-4          # kg, small so joints do not couple through the links' inertia
-LINK_RADIUS = 0.04        # of link_length
+LINK_RADIUS = 0.07        # of link_length (visible in a 480 px top view of 21 cells)
 EE_RADIUS = 0.08          # of link_length
 WALL_HALF_HEIGHT = 0.25   # of link_length
 
@@ -83,6 +83,8 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
     ET.SubElement(visual, "global", offwidth="1280", offheight="1280")
     ET.SubElement(visual, "quality", shadowsize="0", offsamples="0")
     ET.SubElement(visual, "map", znear="0.01")
+    # Flat, even light from the camera: colours in the top view stay what the materials say.
+    ET.SubElement(visual, "headlight", ambient="0.5 0.5 0.5", diffuse="0.5 0.5 0.5", specular="0 0 0")
 
     # Half extent of what the camera must show: the arm's reach, or the whole map.
     half = n_links * L * 1.1
@@ -93,7 +95,8 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
     asset = ET.SubElement(root, "asset")
     ET.SubElement(asset, "texture", name="cells", type="2d", builtin="checker", width="64", height="64",
                   rgb1="0.93 0.93 0.93", rgb2="0.86 0.86 0.86")
-    ET.SubElement(asset, "material", name="cells", texture="cells", texrepeat=_fmt(half / L, half / L))
+    # Placeholder repeat, set below once the floor's size is known.
+    cells = ET.SubElement(asset, "material", name="cells", texture="cells")
     ET.SubElement(asset, "material", name="link", rgba="0.2 0.4 0.8 1")
     ET.SubElement(asset, "material", name="wall", rgba="0.45 0.45 0.45 1")
     ET.SubElement(asset, "material", name="target", rgba="0.9 0.1 0.1 1")
@@ -104,8 +107,6 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
     ET.SubElement(default, "position", kp=_fmt(KP))
 
     world = ET.SubElement(root, "worldbody")
-    ET.SubElement(world, "light", name="top", pos=_fmt(0, 0, 3 * half), dir="0 0 -1", directional="true",
-                  castshadow="false")
     # Floor a little below the arm; with a grid its checker squares are the cells.
     floor_half = half
     floor_pos = (0.0, 0.0)
@@ -113,6 +114,8 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
         x0, x1, y0, y1 = grid.bounds()
         floor_half = max(x1 - x0, y1 - y0) / 2
         floor_pos = ((x0 + x1) / 2, (y0 + y1) / 2)
+    # A checker repeat holds 2 x 2 squares: one square per cell, aligned with the grid.
+    cells.set("texrepeat", _fmt(floor_half / L, floor_half / L))
     ET.SubElement(world, "geom", name="floor", type="plane", pos=_fmt(*floor_pos, -WALL_HALF_HEIGHT * L),
                   size=_fmt(floor_half, floor_half, 0.1), material="cells")
     fovy = 45.0
@@ -133,7 +136,7 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
     target = ET.SubElement(world, "body", name="target", mocap="true", pos=_fmt(n_links * L, 0, 0))
     for name, euler in (("target_a", 0.25 * math.pi), ("target_b", -0.25 * math.pi)):
         ET.SubElement(target, "geom", name=name, type="box", material="target",
-                      size=_fmt(0.35 * L, 0.06 * L, 0.01 * L), euler=_fmt(0, 0, euler), pos=_fmt(0, 0, 0.3 * L))
+                      size=_fmt(0.35 * L, 0.1 * L, 0.01 * L), euler=_fmt(0, 0, euler), pos=_fmt(0, 0, 0.3 * L))
 
     link_touches = collision == "arm"
     parent = world

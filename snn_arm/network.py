@@ -87,6 +87,14 @@ class Network:
         """The environment action that the winners encode (for bits: the winner's index)."""
         return (winners + self._action_low).astype(self.action_dtype).reshape(self.action_shape)
 
+    def policy(self, weights: np.ndarray, rng: np.random.Generator, beta: float | None = None):
+        """``act(observation) -> action`` under fixed ``weights``: the softmax policy at
+        ``beta``, or the greedy one (top neuron per population) when beta is None."""
+        def act(observation):
+            u = self.potentials(self.state(observation), weights)
+            return self.action(greedy(u, rng) if beta is None else sample(softmax(u, beta), rng))
+        return act
+
 
 def softmax(u: np.ndarray, beta: float) -> np.ndarray:
     """rho_j = exp(beta u_j) / sum_{l in p(j)} exp(beta u_l), per population (row).

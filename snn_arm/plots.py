@@ -253,7 +253,7 @@ def _greedy(spec: experiment.Spec, run: dict, env):
     if weights.shape != (network.n_state, network.n_action):
         raise ValueError(f"weights of shape {weights.shape} do not fit the task's network "
                          f"({network.n_state} state x {network.n_action} action neurons)")
-    return experiment.greedy_policy(network, weights, np.random.default_rng(POSE_SEED))
+    return network.policy(weights, np.random.default_rng(POSE_SEED))
 
 
 def _state_text(state) -> str:

@@ -109,7 +109,7 @@ def greedy_by_target(out, spec: experiment.Spec, method: experiment.Method, epis
     for r, run in enumerate(experiment.load_runs(pathlib.Path(out) / spec.name, method, spec.runs)):
         env = experiment.make_env(spec, seed=10_000 + r)
         network = experiment.make_learner(method, env, 0).network
-        act = experiment.greedy_policy(network, run["snapshots"][-1], np.random.default_rng(r))
+        act = network.policy(run["snapshots"][-1], np.random.default_rng(r))
         by_target = {True: [], False: []}
         for _ in range(episodes):
             outcome = experiment.play_episode(env, act)
