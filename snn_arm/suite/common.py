@@ -80,15 +80,18 @@ def action_spec(n_links: int) -> specs.BoundedArray:
 
 
 def check_bits(action, n_links: int) -> np.ndarray:
-    """The action as an (n_links, 2) int array of bits; ValueError if it is not 0/1 bits."""
+    """The action as an (n_links, 2) int8 array of bits; ValueError if it is not 0/1 bits."""
     bits = np.asarray(action)
     expected = (BITS_PER_JOINT * n_links,)
     if bits.shape != expected:
         raise ValueError(f"action must have shape {expected} (two bits per joint), got shape {bits.shape}")
-    if not ((bits == 0) | (bits == 1)).all():
-        bad = bits[(bits != 0) & (bits != 1)]
-        raise ValueError(f"action entries must be 0 or 1, got {bad[:5].tolist()}")
-    return bits.astype(np.int8).reshape(n_links, BITS_PER_JOINT)
+    # Fast path for the spec's int8: viewed as uint8, -1 is 255, so one max() checks 0/1.
+    if bits.dtype != np.int8 or bits.view(np.uint8).max() > 1:
+        if not ((bits == 0) | (bits == 1)).all():
+            bad = bits[(bits != 0) & (bits != 1)]
+            raise ValueError(f"action entries must be 0 or 1, got {bad[:5].tolist()}")
+        bits = bits.astype(np.int8)
+    return bits.reshape(n_links, BITS_PER_JOINT)
 
 
 def extra_observation_specs(n_links: int) -> dict:

@@ -90,7 +90,9 @@ class Navigate(base.Task):
 
     def before_step(self, action, physics):
         deltas = joint_deltas(common.check_bits(action, self._n_links))
-        self._targets = np.clip(self._targets + deltas, self._low, self._high)
+        self._targets += deltas
+        np.minimum(self._targets, self._high, out=self._targets)
+        np.maximum(self._targets, self._low, out=self._targets)
         physics.set_control(self._targets)
 
     def after_step(self, physics):
