@@ -28,35 +28,35 @@
     </body>
     <body name="link1" pos="0 0 0">
       <joint name="q1" />
-      <geom name="link1" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+      <geom name="link1" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
       <body name="link2" pos="1 0 0">
         <joint name="q2" />
-        <geom name="link2" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+        <geom name="link2" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
         <body name="link3" pos="1 0 0">
           <joint name="q3" />
-          <geom name="link3" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+          <geom name="link3" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
           <body name="link4" pos="1 0 0">
             <joint name="q4" />
-            <geom name="link4" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+            <geom name="link4" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
             <body name="link5" pos="1 0 0">
               <joint name="q5" />
-              <geom name="link5" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+              <geom name="link5" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
               <body name="link6" pos="1 0 0">
                 <joint name="q6" />
-                <geom name="link6" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+                <geom name="link6" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
                 <body name="link7" pos="1 0 0">
                   <joint name="q7" />
-                  <geom name="link7" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+                  <geom name="link7" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
                   <body name="link8" pos="1 0 0">
                     <joint name="q8" />
-                    <geom name="link8" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+                    <geom name="link8" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
                     <body name="link9" pos="1 0 0">
                       <joint name="q9" />
-                      <geom name="link9" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
+                      <geom name="link9" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
                       <body name="link10" pos="1 0 0">
                         <joint name="q10" />
-                        <geom name="link10" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="0.0001" material="link" />
-                        <geom name="end_effector" type="sphere" pos="1 0 0" size="0.08" mass="0.0001" rgba="0.1 0.1 0.1 1" conaffinity="1" />
+                        <geom name="link10" type="capsule" fromto="0 0 0 1 0 0" size="0.07" mass="3e-06" material="link" />
+                        <geom name="end_effector" type="sphere" pos="1 0 0" size="0.08" mass="3e-06" rgba="0.1 0.1 0.1 1" conaffinity="1" />
                         <site name="end_effector" pos="1 0 0" size="0.02" />
                       </body>
                     </body>

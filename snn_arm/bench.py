@@ -7,6 +7,8 @@ physics steps per decision, and (when given) the cost of learner updates and ren
 
 from __future__ import annotations
 
+import os
+import pathlib
 import time
 
 import mujoco
@@ -108,6 +110,27 @@ def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: 
             "learner_over_env": learner_seconds / env_seconds}
 
 
+def render_rate(size=(480, 480), frames: int = 200) -> dict:
+    """Frames/s of the ``top`` camera alone, and of a whole rendered navigate episode
+    (physics, caption and mp4 encoding included)."""
+    import tempfile
+
+    from snn_arm import render
+
+    env = suite.load("navigate", "default")
+    env.reset()
+    camera = render.TopCamera(env.physics, size)
+    camera.render()  # the first frame makes the OpenGL context
+    start = time.perf_counter()
+    for _ in range(frames):
+        camera.render()
+    camera_fps = frames / (time.perf_counter() - start)
+    with tempfile.TemporaryDirectory() as tmp:
+        policy = render.random_policy(env.action_spec(), np.random.default_rng(0))
+        result = render.render_episodes(env, policy, 3, pathlib.Path(tmp) / "bench.mp4", size=size)
+    return {"size": size, "camera_fps": camera_fps, "episode_fps": result["fps_rendered"]}
+
+
 def run(args) -> int:
     print("Settling after a step to random reach targets from the home pose (10 links):")
     for t, err in settling().items():
@@ -128,4 +151,24 @@ def run(args) -> int:
         r = learner_cost(domain, task, learner, params, decisions=args.decisions)
         print(f"  {r['task']:20s} {learner:10s} {r['env_us_per_decision']:12.1f} "
               f"{r['learner_us_per_decision']:11.1f} {r['learner_over_env']:12.0%}")
+    r = render_rate()
+    print(f"Rendering {r['size'][0]}x{r['size'][1]} (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): top camera "
+          f"{r['camera_fps']:.0f} frames/s; whole navigate episodes into mp4 {r['episode_fps']:.0f} frames/s")
+    if args.results:
+        _reproduction_time(pathlib.Path(args.results))
     return 0
+
+
+def _reproduction_time(folder: pathlib.Path) -> None:
+    """Wall and CPU time of a reproduction, from its results.json files."""
+    import json
+
+    print(f"Reproduction in {folder}:")
+    total_wall = total_cpu = 0.0
+    for path in sorted(folder.glob("*/results.json")):
+        res = json.loads(path.read_text())
+        total_wall += res["wall_time"]
+        total_cpu += res["cpu_time_of_runs"]
+        print(f"  {path.parent.name:28s} wall {res['wall_time'] / 60:6.1f} min   runs {res['cpu_time_of_runs'] / 60:6.1f} "
+              "CPU-min")
+    print(f"  {'total':28s} wall {total_wall / 60:6.1f} min   runs {total_cpu / 60:6.1f} CPU-min")

@@ -5,7 +5,9 @@ The arm lies in the x-y plane, base at the origin, hinges along z, joint angles 
 to the parent link. Every joint has a position actuator; the learners set joint targets.
 
 Servo tuning: links are nearly massless and every joint carries ``ARMATURE``, so each
-joint behaves as an independent unit-inertia servo ``q'' = KP (q* - q) - DAMPING q'``,
+joint behaves as an independent unit-inertia servo ``q'' = KP (q* - q) - DAMPING q'``
+(the links' mass is scaled with the arm's size so that the whole chain's inertia about the
+base stays ``CHAIN_INERTIA`` of the armature: joints do not push each other around),
 critically damped with natural frequency ``OMEGA``; the ``implicitfast`` integrator treats
 the damping implicitly, so a 5 ms step stays stable. The settling time this gives is
 measured by ``tests/test_model.py`` and documented in the README.
@@ -21,10 +23,10 @@ from snn_arm import grid as grid_lib
 
 TIMESTEP = 0.005          # s
 OMEGA = 100.0             # rad/s, natural frequency of each joint servo
-ARMATURE = 1.0            # kg m^2, dominates the links' own inertia (LINK_MASS)
+ARMATURE = 1.0            # kg m^2, dominates the links' own inertia (see CHAIN_INERTIA)
 KP = ARMATURE * OMEGA ** 2
 DAMPING = 2.0 * ARMATURE * OMEGA   # critical damping
-LINK_MASS = 1e-4          # kg, small so joints do not couple through the links' inertia
+CHAIN_INERTIA = 1e-3      # the chain's inertia about the base, as a fraction of ARMATURE
 LINK_RADIUS = 0.07        # of link_length (visible in a 480 px top view of 21 cells)
 EE_RADIUS = 0.08          # of link_length
 WALL_HALF_HEIGHT = 0.25   # of link_length
@@ -75,6 +77,8 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
     n_links = int(n_links)
     ranges = joint_ranges(n_links, task)
     L = float(link_length)
+    # n links of mass m at distances ~(k - 1/2) L from the base: inertia ~ m L^2 n^3 / 3.
+    link_mass = 3 * CHAIN_INERTIA * ARMATURE / (n_links ** 3 * L ** 2)
 
     root = ET.Element("mujoco", model=f"{task}_arm_{n_links}")
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
@@ -146,12 +150,12 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
         if ranges[k] is not None:
             joint.set("range", _fmt(*ranges[k]))
         geom = ET.SubElement(body, "geom", name=f"link{k + 1}", type="capsule", fromto=_fmt(0, 0, 0, L, 0, 0),
-                             size=_fmt(LINK_RADIUS * L), mass=_fmt(LINK_MASS), material="link")
+                             size=_fmt(LINK_RADIUS * L), mass=_fmt(link_mass), material="link")
         if link_touches:
             geom.set("conaffinity", str(WALL_BIT))
         parent = body
     ET.SubElement(parent, "geom", name="end_effector", type="sphere", pos=_fmt(L, 0, 0),
-                  size=_fmt(EE_RADIUS * L), mass=_fmt(LINK_MASS), rgba="0.1 0.1 0.1 1",
+                  size=_fmt(EE_RADIUS * L), mass=_fmt(link_mass), rgba="0.1 0.1 0.1 1",
                   conaffinity=str(WALL_BIT))
     ET.SubElement(parent, "site", name="end_effector", pos=_fmt(L, 0, 0), size=_fmt(0.02 * L))
 

@@ -63,12 +63,14 @@ def test_collision_filtering():
     assert frozenset(("link2", "wall_0_4")) in pairs
 
 
-@pytest.mark.parametrize("seed", range(3))
-def test_targets_settle_without_instability(seed):
-    m, d = compile_model(model_lib.make_arm(10, 1.0))
+@pytest.mark.parametrize("n_links, link_length", [(1, 1.0), (3, 5.0), (10, 1.0), (30, 1.0)])
+def test_targets_settle_without_instability(n_links, link_length):
+    # The links' mass scales with the arm, so a long arm settles like a short one.
+    m, d = compile_model(model_lib.make_arm(n_links, link_length))
     n_sub_steps = int(round(reach.SETTLE_TIME / m.opt.timestep))
-    rng = np.random.default_rng(seed)
-    cases = [np.full(10, np.pi), np.full(10, -np.pi / 2)] + [rng.choice(reach.TARGET_ANGLES, 10) for _ in range(10)]
+    rng = np.random.default_rng(n_links)
+    cases = [np.full(n_links, np.pi), np.full(n_links, -np.pi / 2)]
+    cases += [rng.choice(reach.TARGET_ANGLES, n_links) for _ in range(10)]
     for target in cases:
         mujoco.mj_resetData(m, d)
         d.ctrl[:] = target

@@ -20,7 +20,7 @@ from snn_arm import model as model_lib
 from snn_arm.suite import common
 
 DELTA_Q = np.pi / 50          # rad per decision
-CONTROL_TIMESTEP = 0.05       # s of physics per decision
+CONTROL_TIMESTEP = 0.1        # s of physics per decision: the servos settle a step to ~1e-4 rad
 MAX_STEPS = 1000
 WALL_REWARD = -10.0
 COLLISIONS = model_lib.COLLISIONS
