@@ -248,40 +248,41 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
     ckpt = path.with_suffix(".ckpt")
     seeds = run_seeds(spec, method, run)
     env, eval_env = make_env(spec, seeds["env"]), make_env(spec, seeds["eval"])
+    # Everything that changes during a run, so a checkpoint is this dict pickled.
     if ckpt.exists():
         state = pickle.loads(ckpt.read_bytes())
-        learner, eval_rng = state["learner"], state["eval_rng"]
         env.task.random.set_state(state["env_random"])
         eval_env.task.random.set_state(state["eval_random"])
-        log, evals, snapshots, elapsed, start = state["log"], state["evals"], state["snapshots"], state["elapsed"], \
-            state["episode"]
     else:
-        learner, eval_rng = make_learner(method, env, seeds["learner"]), np.random.default_rng(seeds["eval"])
-        log = {k: np.zeros(spec.episodes, _DTYPES[k]) for k in _FIELDS}
-        evals, snapshots, elapsed, start = [], {}, 0.0, 0
-    began, last_ckpt, reported = time.perf_counter(), time.perf_counter(), start
-    for episode in range(start, spec.episodes):
+        state = {"episode": 0, "learner": make_learner(method, env, seeds["learner"]),
+                 "eval_rng": np.random.default_rng(seeds["eval"]), "elapsed": 0.0, "evals": [], "snapshots": {},
+                 "log": {k: np.zeros(spec.episodes, _DTYPES[k]) for k in _FIELDS}}
+    learner, log = state["learner"], state["log"]
+    began = last_ckpt = time.perf_counter()
+    reported = state["episode"]
+    for episode in range(state["episode"], spec.episodes):
         result = play_episode(env, learner.act, learner.observe)
         for key in _FIELDS:
             log[key][episode] = result[key]
         n = episode + 1
         if n in SNAPSHOT_EPISODES or n == spec.episodes:
-            snapshots[n] = learner.weights.copy()
+            state["snapshots"][n] = learner.weights.copy()
         if n % spec.eval_every == 0 or n == spec.episodes:
-            greedy = learner.network.policy(learner.weights, eval_rng)
+            greedy = learner.network.policy(learner.weights, state["eval_rng"])
             outcomes = [play_episode(eval_env, greedy) for _ in range(spec.eval_episodes)]
-            evals.append((n, np.mean([o["final_distance"] for o in outcomes]),
-                          np.mean([o["hit"] for o in outcomes])))
+            state["evals"].append((n, np.mean([o["final_distance"] for o in outcomes]),
+                                   np.mean([o["hit"] for o in outcomes])))
         if progress is not None and (n - reported >= 100 or n == spec.episodes):
             progress(n - reported)
             reported = n
         if time.perf_counter() - last_ckpt > CHECKPOINT_SECONDS and n < spec.episodes:
-            state = {"episode": n, "learner": learner, "eval_rng": eval_rng, "log": log, "evals": evals,
-                     "snapshots": snapshots, "elapsed": elapsed + time.perf_counter() - began,
-                     "env_random": env.task.random.get_state(), "eval_random": eval_env.task.random.get_state()}
+            now = time.perf_counter()
+            state.update(episode=n, elapsed=state["elapsed"] + now - began, env_random=env.task.random.get_state(),
+                         eval_random=eval_env.task.random.get_state())
             atomic_write(ckpt, lambda f: pickle.dump(state, f))
-            last_ckpt = time.perf_counter()
-    elapsed += time.perf_counter() - began
+            began = last_ckpt = now
+    elapsed = state["elapsed"] + time.perf_counter() - began
+    evals, snapshots = state["evals"], state["snapshots"]
     network = learner.network
     arrays = {k: log[k] for k in _FIELDS}
     arrays.update(
