@@ -136,7 +136,8 @@ def run(args) -> int:
     for t, err in settling().items():
         print(f"  t = {t:.2f} s  worst joint error {err:.2e} rad")
     print("Physics throughput (one process):")
-    print(f"  {'task':20s} {'substeps':>8s} {'raw mj_step/s':>14s} {'env steps/s':>12s} {'decisions/s':>12s} {'env/raw':>8s}")
+    print(f"  {'task':20s} {'substeps':>8s} {'raw mj_step/s':>14s} {'env steps/s':>12s} {'decisions/s':>12s} "
+          f"{'env/raw':>8s}")
     for domain, task in (("reach", "constant"), ("navigate", "default")):
         r = physics_throughput(domain, task, decisions=args.decisions)
         print(f"  {r['task']:20s} {r['substeps_per_decision']:8d} {r['raw_physics_steps_per_s']:14,.0f} "
@@ -169,6 +170,6 @@ def _reproduction_time(folder: pathlib.Path) -> None:
         res = json.loads(path.read_text())
         total_wall += res["wall_time"]
         total_cpu += res["cpu_time_of_runs"]
-        print(f"  {path.parent.name:28s} wall {res['wall_time'] / 60:6.1f} min   runs {res['cpu_time_of_runs'] / 60:6.1f} "
-              "CPU-min")
+        print(f"  {path.parent.name:28s} wall {res['wall_time'] / 60:6.1f} min   "
+              f"runs {res['cpu_time_of_runs'] / 60:6.1f} CPU-min")
     print(f"  {'total':28s} wall {total_wall / 60:6.1f} min   runs {total_cpu / 60:6.1f} CPU-min")

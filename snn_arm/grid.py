@@ -152,7 +152,8 @@ def parse(text: str, cell_size: float = 1.0) -> Grid:
     if not targets:
         raise ValueError(f"the grid map has no target cell {TARGET!r}")
     if len(targets) > 1:
-        raise ValueError(f"the grid map has {len(targets)} target cells {TARGET!r} at {targets}; exactly one is allowed")
+        raise ValueError(f"the grid map has {len(targets)} target cells {TARGET!r} at {targets}; "
+                         "exactly one is allowed")
     if len(bases) > 1 or len(starts) > 1:
         raise ValueError(f"the grid map may have at most one {BASE!r} and one {START!r} cell")
     rows, cols = chars.shape

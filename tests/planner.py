@@ -65,7 +65,7 @@ def plan_episode(env, margin=0.35, lookahead=2, max_steps=1000):
         path = bfs_path(grid, physics.cell(grid))
         waypoint = grid.cell_center(path[min(lookahead, len(path) - 1)])
 
-        def score(deltas):
+        def score(deltas, targets=targets, waypoint=waypoint):
             q = np.clip(targets + deltas, lows, highs)
             ee = ee_at(q)
             if _wall_clearance(grid, ee) < margin:

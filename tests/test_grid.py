@@ -104,5 +104,6 @@ def test_unreachable_target_and_bad_start():
     with pytest.raises(ValueError, match="outside the grid map"):
         grid_lib.check_start(in_wall, (9.0, 0.0))
     marked = grid_lib.parse("T....\n.....\n..BS.\n")
-    with pytest.raises(ValueError, match=r"marks 'S' at \(2, 3\) but the arm's home pose puts the end effector in cell \(2, 4\)"):
+    with pytest.raises(ValueError, match=r"marks 'S' at \(2, 3\) but the arm's home pose puts the end effector "
+                                         r"in cell \(2, 4\)"):
         grid_lib.check_start(marked, (2.0, 0.0))

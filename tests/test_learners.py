@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 from dm_env import specs
 
-from snn_arm import learners, network as net
+from snn_arm import learners
+from snn_arm import network as net
 
 
 def _network(n_states=3, n_bits=2):
@@ -126,7 +127,7 @@ def test_cma_es_is_seeded():
         network = _network()
         learner = learners.CMAES(network, learners.Softmax(1.0), seed=seed)
         out = []
-        for k in range(30):
+        for _k in range(30):
             out.append(learner.act(OBS).tolist())
             learner.observe(float(np.sum(out[-1])), last=True)
         return out, learner.weights.copy()

@@ -4,7 +4,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from snn_arm import cli, grid as grid_lib, model as model_lib
+from snn_arm import cli
+from snn_arm import grid as grid_lib
+from snn_arm import model as model_lib
 from snn_arm.suite import reach
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 from dm_env import specs
 
-from snn_arm import network as net, suite
+from snn_arm import network as net
+from snn_arm import suite
 
 
 def test_layers_from_reach_and_navigate_specs():

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from absl.testing import absltest
 from dm_env import specs, test_utils
-
-from snn_arm import grid as grid_lib, suite
-from snn_arm.suite import navigate, reach
 from planner import plan_episode
+
+from snn_arm import suite
+from snn_arm.suite import navigate, reach
 
 # --- dm_env conformance ----------------------------------------------------------------
 
@@ -151,7 +151,7 @@ def test_wall_touched_between_two_decisions_ends_the_episode():
 def test_leaving_the_map_ends_the_episode():
     env = suite.load("navigate", "default", task_kwargs={"n_links": 2, "grid": ".....\nT.B..\n.....\n"})
     step = env.reset()
-    for k in range(30):
+    for _k in range(30):
         step = env.step(_base_turn(2))
         if step.last():
             break
@@ -164,7 +164,7 @@ def test_cut_off_after_max_steps():
     env = suite.load("navigate", "default", task_kwargs={"max_steps": 7})
     step = env.reset()
     still = np.zeros(20, np.int8)
-    for k in range(7):
+    for _k in range(7):
         assert not step.last()
         step = env.step(still)
     assert step.last() and step.discount == 1.0 and step.reward == 0.0
@@ -245,7 +245,8 @@ def test_seed_controls_the_state_distribution():
 @pytest.mark.parametrize("args, kwargs, error, message", [
     (("swim", "constant"), {}, ValueError, "unknown domain 'swim'; valid domains: reach, navigate"),
     (("reach", "far"), {}, ValueError, "unknown task 'far' in domain 'reach'; valid tasks: constant, binary"),
-    (("reach", "constant"), {"task_kwargs": {"grid": "T"}}, ValueError, "unknown task_kwargs key 'grid' for reach/constant; valid keys: random, n_links, link_length"),
+    (("reach", "constant"), {"task_kwargs": {"grid": "T"}}, ValueError,
+     "unknown task_kwargs key 'grid' for reach/constant; valid keys: random, n_links, link_length"),
     (("navigate", "default"), {"task_kwargs": {"collision": "links"}}, ValueError, "collision must be one of"),
     (("navigate", "default"), {"task_kwargs": {"n_links": 0}}, ValueError, "n_links must be an integer >= 1"),
     (("reach", "binary"), {"task_kwargs": {"link_length": -1}}, ValueError, "link_length must be a finite number > 0"),

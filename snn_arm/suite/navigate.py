@@ -34,8 +34,8 @@ def joint_deltas(bits: np.ndarray) -> np.ndarray:
 
 
 def _make(grid_text, random, n_links, link_length, collision, max_steps, environment_kwargs):
-    grid = grid_lib.parse(grid_text, cell_size=link_length) if isinstance(grid_text, str) else grid_lib.parse(grid_text)
     model_lib.check_arm(n_links, link_length)
+    grid = grid_lib.parse(grid_text, cell_size=link_length)
     grid_lib.check_start(grid, (n_links * link_length, 0.0))
     if not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
@@ -71,8 +71,8 @@ class Navigate(base.Task):
         self.grid = grid
         self.distances = grid.distances()
         self._n_links = int(n_links)
-        lows, highs = zip(*[r or (-np.inf, np.inf) for r in model_lib.joint_ranges(self._n_links, "navigate")])
-        self._low, self._high = np.array(lows), np.array(highs)
+        ranges = [r or (-np.inf, np.inf) for r in model_lib.joint_ranges(self._n_links, "navigate")]
+        self._low, self._high = np.array(ranges).T.copy()
         self._targets = np.zeros(self._n_links)
         self._distance = 0
         self._reward = 0.0
