@@ -7,6 +7,7 @@ physics steps per decision, and (when given) the cost of learner updates and ren
 
 from __future__ import annotations
 
+import math
 import os
 import pathlib
 import time
@@ -38,38 +39,53 @@ def settling(n_links: int = 10, times=(0.05, 0.1, 0.15, 0.2, 0.25, 0.3), trials:
     return dict(zip(times, worst.tolist()))
 
 
-def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int = 0) -> dict:
+def _best_of(repeats: int, run) -> float:
+    """The fastest of ``repeats`` timings of ``run()``: the least disturbed by the machine."""
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int = 0, repeats: int = 3) -> dict:
     """Physics steps/s of ``env.step`` against raw ``mj_step`` on the same model and controls."""
     env = suite.load(domain, task, task_kwargs={"random": seed})
     rng = np.random.default_rng(seed)
     actions = rng.integers(0, 2, (decisions, env.action_spec().shape[0])).astype(np.int8)
     n_sub = env._n_sub_steps
-    # Record the controls the environment sets, then replay them through raw mj_step.
+    # Record the controls the environment sets, to replay them through raw mj_step.
     controls = np.empty((decisions, env.physics.model.nu))
     resets = np.zeros(decisions, bool)
-    step = env.reset()
-    start = time.perf_counter()
+    env.reset()
     for i, action in enumerate(actions):
-        step = env.step(action)
-        if step.last():
-            env.reset()
-            resets[i] = True
-    env_seconds = time.perf_counter() - start
-    step = env.reset()
-    for i, action in enumerate(actions):
-        step = env.step(action)
+        resets[i] = env.step(action).last()
         controls[i] = env.physics.data.ctrl
-        if step.last():
+        if resets[i]:
             env.reset()
+
+    def env_loop():
+        env.reset()
+        for action in actions:
+            if env.step(action).last():
+                env.reset()
+
     m = env.physics.model.ptr
     d = mujoco.MjData(m)
-    start = time.perf_counter()
-    for i in range(decisions):
-        d.ctrl[:] = controls[i]
-        mujoco.mj_step(m, d, n_sub)
-        if resets[i]:
-            mujoco.mj_resetData(m, d)
-    raw_seconds = time.perf_counter() - start
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    home = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, home, spec)
+
+    def raw_loop():
+        mujoco.mj_setState(m, d, home, spec)
+        for i in range(decisions):
+            d.ctrl[:] = controls[i]
+            mujoco.mj_step(m, d, n_sub)
+            if resets[i]:
+                mujoco.mj_setState(m, d, home, spec)  # the cheapest reset to the home state
+
+    env_seconds, raw_seconds = _best_of(repeats, env_loop), _best_of(repeats, raw_loop)
     return {
         "task": f"{domain}/{task}", "substeps_per_decision": n_sub, "decisions": decisions,
         "env_decisions_per_s": decisions / env_seconds,
@@ -79,7 +95,8 @@ def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int 
     }
 
 
-def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: int = 3000, seed: int = 0) -> dict:
+def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: int = 3000, seed: int = 0,
+                 repeats: int = 3) -> dict:
     """Microseconds per decision of ``env.step`` and of the learner's act + observe on the
     same observations (recorded first, so the two are timed apart)."""
     from snn_arm import learners, network
@@ -89,7 +106,6 @@ def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: 
     actions = rng.integers(0, 2, (decisions, env.action_spec().shape[0])).astype(np.int8)
     observations, rewards, lasts = [], [], []
     step = env.reset()
-    start = time.perf_counter()
     for action in actions:
         observations.append(step.observation)
         step = env.step(action)
@@ -97,13 +113,20 @@ def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: 
         lasts.append(step.last())
         if step.last():
             step = env.reset()
-    env_seconds = time.perf_counter() - start
-    agent = learners.make(learner, network.Network(env.observation_spec(), env.action_spec()), params, seed=seed)
-    start = time.perf_counter()
-    for observation, reward, last in zip(observations, rewards, lasts):
-        agent.act(observation)
-        agent.observe(reward, last)
-    learner_seconds = time.perf_counter() - start
+    def learner_loop():
+        agent = learners.make(learner, network.Network(env.observation_spec(), env.action_spec()), params,
+                              seed=seed)
+        for observation, reward, last in zip(observations, rewards, lasts):
+            agent.act(observation)
+            agent.observe(reward, last)
+
+    def env_loop():
+        env.reset()
+        for action in actions:
+            if env.step(action).last():
+                env.reset()
+
+    env_seconds, learner_seconds = _best_of(repeats, env_loop), _best_of(repeats, learner_loop)
     return {"task": f"{domain}/{task}", "learner": learner,
             "env_us_per_decision": 1e6 * env_seconds / decisions,
             "learner_us_per_decision": 1e6 * learner_seconds / decisions,

@@ -194,9 +194,10 @@ def make_learner(method: Method, env, seed):
     return learners_lib.make(method.learner, network, method.params, seed=seed)
 
 
-def play_episode(env, act, observe=None) -> dict:
-    """One episode: ``act(observation) -> action``; ``observe(reward, last)`` if learning."""
-    step = env.reset()
+def play_episode(env, act, observe=None, first=None) -> dict:
+    """One episode: ``act(observation) -> action``; ``observe(reward, last)`` if learning.
+    ``first`` is the episode's first TimeStep when the caller has already reset ``env``."""
+    step = env.reset() if first is None else first
     total, steps = 0.0, 0
     while not step.last():
         step = env.step(act(step.observation))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import pathlib
 import time
 
@@ -38,7 +39,7 @@ CLAIM_RULES = f"""\
   reach/constant value, and CMA-ES's is more than {KEEPS_TOLERANCE} above.
 - *Claim 4*: complex_constant, complex_bit and complex_or each reach a sampled hit rate of at least
   {LEARNED:.0%} over the last 5 %; complex_xor does not; and the final greedy policy of every XOR run hits
-  one target (mean distance < 0.5) and gets within {NEARLY} of the other.
+  one target (mean distance < 0.5 over that target's two bit patterns) and gets within {NEARLY} of the other.
 - *Claim 5*: on navigate, the mean final BFS distance over the last 5 % of episodes is at most
   {NAVIGATE_NEAR} cells and at most {NAVIGATE_SHRINK:.0%} of the first 5 %'s; the wall-hit rate over the last 5 %
   is at most {NAVIGATE_WALLS:.0%}; and every run has at least one episode that reaches the target.
@@ -87,7 +88,8 @@ def reproduce(out, tasks_dir="tasks", quick=False, runs=None, episode_scale=None
     complex_dirs = [out / s.name for s in specs if s.task.startswith("complex_")]
     if complex_dirs:
         plots.learning_curves_figure(complex_dirs, out / "fig5_8_complex.png",
-                                     labels=[d.name.split("complex_")[-1] for d in complex_dirs])
+                                     labels=[d.name.split("complex_")[-1] for d in complex_dirs],
+                                     title="reach/complex_*: VF global (softmax), the four target rules (fig 5.8)")
     label = ("QUICK RUN: a scaled-down first look "
              f"({runs} runs, {episode_scale:g} x the thesis's episodes), not the thesis's settings"
              if quick or runs is not None or episode_scale is not None else
@@ -102,20 +104,22 @@ def _results(out, spec):
     return json.loads((pathlib.Path(out) / spec.name / "results.json").read_text())
 
 
-def greedy_by_target(out, spec: experiment.Spec, method: experiment.Method, episodes: int = 200) -> np.ndarray:
-    """Per run, the final greedy policy's mean distance to the (+R, 0) and to the (-R, 0)
-    target, over ``episodes`` states drawn with a fixed evaluation seed: shape (runs, 2)."""
+def greedy_by_pattern(out, spec: experiment.Spec, method: experiment.Method, episodes: int = 200) -> np.ndarray:
+    """Per run, the final greedy policy's mean distance to the target for each value of
+    the first two state bits (00, 01, 10, 11), over ``episodes`` states drawn with a fixed
+    evaluation seed: shape (runs, 4)."""
     rows = []
     for r, run in enumerate(experiment.load_runs(pathlib.Path(out) / spec.name, method, spec.runs)):
         env = experiment.make_env(spec, seed=10_000 + r)
         network = experiment.make_learner(method, env, 0).network
         act = network.policy(run["snapshots"][-1], np.random.default_rng(r))
-        by_target = {True: [], False: []}
+        by_pattern = [[] for _ in range(4)]
         for _ in range(episodes):
-            outcome = experiment.play_episode(env, act)
-            by_target[bool(env.task.target[0] > 0)].append(outcome["final_distance"])
-        rows.append([np.mean(by_target[True]) if by_target[True] else math.nan,
-                     np.mean(by_target[False]) if by_target[False] else math.nan])
+            step = env.reset()
+            bits = step.observation["state"]
+            by_pattern[2 * int(bits[0]) + int(bits[1])].append(experiment.play_episode(env, act, first=step)[
+                "final_distance"])
+        rows.append([np.mean(d) if d else math.nan for d in by_pattern])
     return np.array(rows)
 
 
@@ -188,13 +192,17 @@ def claims(out, specs) -> list[tuple[str, str, str]]:
             res = _results(out, by_name[n])
             hits[n.split("complex_")[1]] = res["methods"][_by_learner(res, "vf_global")]["last5_hit_rate_mean"]
         xor_spec = by_name["fig5_7_complex_xor"]
-        per_target = greedy_by_target(out, xor_spec, xor_spec.methods[0])
+        per_pattern = greedy_by_pattern(out, xor_spec, xor_spec.methods[0])
+        # XOR = 0 (target (+R, 0)) for patterns 00 and 11, XOR = 1 for 01 and 10.
+        per_target = np.stack([per_pattern[:, [0, 3]].mean(axis=1), per_pattern[:, [1, 2]].mean(axis=1)], axis=1)
         one_and_nearly = all(np.nanmin(row) < 0.5 and np.nanmax(row) <= NEARLY for row in per_target)
         holds = all(hits[k] >= LEARNED for k in ("constant", "bit", "or")) and hits["xor"] < LEARNED \
             and one_and_nearly
         evidence = ("sampled hit rate over the last 5 %: " + ", ".join(f"{k} {v:.1%}" for k, v in hits.items())
                     + "; XOR final greedy mean distance to (+R,0) / (-R,0) per run: "
-                    + ", ".join(f"{a:.2f}/{b:.2f}" for a, b in per_target))
+                    + ", ".join(f"{a:.2f}/{b:.2f}" for a, b in per_target)
+                    + "; the same per pattern of the first two bits (00/01/10/11), per run: "
+                    + ", ".join("/".join(f"{d:.2f}" for d in row) for row in per_pattern))
         rows.append((text, _verdict(holds), evidence))
 
     text = "On navigate, the final distance shrinks towards 0 over 1000 episodes without hitting walls, and " \
@@ -224,9 +232,12 @@ def _fmt_hits(hits):
 def write_report(out, specs, label: str, reproduce_seconds: float | None = None) -> pathlib.Path:
     out = pathlib.Path(out)
     lines = ["# Reproduction of the thesis's chapter 5 on MuJoCo physics", "", f"> {label}", ""]
-    if reproduce_seconds is not None:
-        lines += [f"Wall time of this reproduction: {reproduce_seconds / 60:.1f} min "
-                  "(runs skipped by --resume not included).", ""]
+    run_seconds = sum(json.loads((out / s.name / "results.json").read_text())["wall_time"]
+                      for s in specs if (out / s.name / "results.json").exists())
+    lines += [f"Wall time of the runs: {run_seconds / 60:.1f} min (every spec, all invocations, "
+              f"{os.cpu_count()} cores)" + ("" if reproduce_seconds is None else
+                                           f"; this invocation, figures included: {reproduce_seconds / 60:.1f} min"),
+              ""]
     lines += ["Final distance: Euclidean distance of the end effector to the target at the end of the episode "
               "(reach, in link lengths) or the BFS distance of its cell (navigate, in cells), averaged over the "
               "last 5 % of each run's episodes; mean +- std over runs. *First greedy hit*: the first "

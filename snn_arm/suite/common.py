@@ -25,6 +25,11 @@ class Physics(dm_mujoco.Physics):
         self._ee_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "end_effector")
         self._has_walls = bool((m.geom_contype & model_lib.WALL_BIT).any())
         self._touched_wall = False
+        # The state mj_resetData gives, kept to be restored in one cheap call (reset_context).
+        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        fresh = mujoco.MjData(m)
+        self._home = np.empty(mujoco.mj_stateSize(m, self._state_spec))
+        mujoco.mj_getState(m, fresh, self._home, self._state_spec)
 
     def end_effector_position(self) -> np.ndarray:
         """(x, y) of the end-effector site, read from MuJoCo."""
@@ -36,11 +41,13 @@ class Physics(dm_mujoco.Physics):
 
     @contextlib.contextmanager
     def reset_context(self):
-        """dm_control's reset, minus its Python overhead: one-step reach episodes reset at
-        every decision. Controls are zero after the reset, so forward needs no masking;
-        kinematics are computed before the task's initialisation, which reads them."""
+        """dm_control's reset, minus its cost: one-step reach episodes reset at every
+        decision. Restoring the home state (everything the integration depends on) is what
+        mj_resetData does for the simulation, without clearing every buffer. Controls are
+        zero after it, so forward needs no masking; kinematics are computed before the
+        task's initialisation, which reads them."""
         m, d = self.model.ptr, self.data.ptr
-        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, self._home, self._state_spec)
         mujoco.mj_kinematics(m, d)
         yield self
         with self.check_invalid_state():
@@ -61,12 +68,15 @@ class Physics(dm_mujoco.Physics):
         between two decisions. The order step2-then-step1 is dm_control's legacy step:
         positions, sites and contacts are up to date for the state after each step.
         """
-        if not self._has_walls:
-            super().step(nstep)
-            return
-        self._touched_wall = False
         m, d = self.model.ptr, self.data.ptr
         with self.check_invalid_state():
+            if not self._has_walls:  # dm_control's legacy step (non-RK4), inlined
+                mujoco.mj_step2(m, d)
+                if nstep > 1:
+                    mujoco.mj_step(m, d, nstep - 1)
+                mujoco.mj_step1(m, d)
+                return
+            self._touched_wall = False
             for _ in range(nstep):
                 mujoco.mj_step2(m, d)
                 mujoco.mj_step1(m, d)
