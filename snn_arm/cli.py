@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_plot)
 
     p = sub.add_parser("reproduce", help="run every chapter-5 spec, make the figures and write REPORT.md")
-    p.add_argument("--quick", action="store_true", help="a scaled-down first look (3 runs, 1/10 of the episodes)")
+    p.add_argument("--quick", action="store_true", help="a scaled-down first look (3 runs, 1/4 of the episodes)")
     p.add_argument("--out", default="results/reproduce", help="output folder (default: results/reproduce)")
     p.add_argument("--tasks", default="tasks", help="folder of the specs (default: tasks)")
     p.add_argument("--runs", type=int, help="override every spec's runs")

@@ -17,7 +17,7 @@ import numpy as np
 
 from snn_arm import experiment
 
-QUICK = {"runs": 3, "episode_scale": 0.1}  # a first look: minutes on 2 cores, not the thesis's settings
+QUICK = {"runs": 3, "episode_scale": 0.25}  # a first look: minutes on 2 cores, not the thesis's settings
 
 # The verdict rules, stated once; the report prints them beside the verdicts.
 KEEPS_TOLERANCE = 0.5      # "keeps its performance": binary no worse than constant by more than this (link lengths)
