@@ -54,7 +54,7 @@ def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int 
     env = suite.load(domain, task, task_kwargs={"random": seed})
     rng = np.random.default_rng(seed)
     actions = rng.integers(0, 2, (decisions, env.action_spec().shape[0])).astype(np.int8)
-    n_sub = env._n_sub_steps
+    n_sub = int(round(env.control_timestep() / env.physics.timestep()))
     # Record the controls the environment sets, to replay them through raw mj_step.
     controls = np.empty((decisions, env.physics.model.nu))
     resets = np.zeros(decisions, bool)

@@ -27,6 +27,7 @@ DEFAULTS = {
     "vf_global": {"alpha": 0.02, "beta": 2.5},
 }
 LEARNERS = tuple(DEFAULTS)
+MAX_FULL_COVARIANCE = 5000  # CMA-ES weights beyond which a full covariance matrix is impractical
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,6 +127,10 @@ class CMAES:
         self.rng = np.random.default_rng(seed)
         opts = {"randn": _Randn(self.rng), "verbose": -9, "verb_log": 0, "verb_disp": 0, "seed": math.nan}
         opts.update(options or {})
+        n = network.theta.size
+        if n > MAX_FULL_COVARIANCE and not opts.get("CMA_diagonal"):
+            raise ValueError(f"CMA-ES over {n} weights would keep a {n} x {n} covariance matrix; above "
+                             f"{MAX_FULL_COVARIANCE} weights give options = {{CMA_diagonal = true}} in the spec")
         self.es = cma.CMAEvolutionStrategy(np.zeros(network.theta.size), sigma0, opts)
         self._candidates = self.es.ask()
         self._fitness = []

@@ -145,3 +145,11 @@ def test_make_uses_thesis_defaults_and_checks_activations():
         learners.make("sarsa", network, {})
     with pytest.raises(ValueError, match="REINFORCE needs the softmax"):
         learners.make("reinforce", network, {"epsilon": 0.1})
+
+
+def test_cma_es_refuses_a_full_covariance_over_too_many_weights():
+    network = net.Network({"s": specs.DiscreteArray(441)}, specs.BoundedArray((20,), np.int8, 0, 1))
+    with pytest.raises(ValueError, match="17640 weights would keep a 17640 x 17640 covariance matrix"):
+        learners.CMAES(network, learners.Softmax(1.0))
+    diagonal = learners.CMAES(network, learners.Softmax(1.0), options={"CMA_diagonal": True}, seed=0)
+    assert diagonal.weights.shape == (441, 40)
