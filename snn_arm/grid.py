@@ -59,7 +59,7 @@ MAZE_MAP = _maze_map()
 Cell = tuple[int, int]  # (row, column)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)  # eq=False: an array field has no truth value
 class Grid:
     """A parsed map. ``walls`` is a boolean (rows, cols) array; cells are (row, col)."""
 
@@ -122,6 +122,15 @@ class Grid:
     def wall_boxes(self) -> list[tuple[Cell, Cell]]:
         """Wall cells merged into rectangles, each as (top-left cell, bottom-right cell)."""
         return merge_cells(self.walls)
+
+    def wall_rects(self) -> list[tuple[Cell, np.ndarray, np.ndarray]]:
+        """The merged walls in world units: (top-left cell, (x_min, y_min), (x_max, y_max))."""
+        half = self.cell_size / 2
+        rects = []
+        for first, last in self.wall_boxes():
+            a, b = self.cell_center(first), self.cell_center(last)
+            rects.append((first, np.minimum(a, b) - half, np.maximum(a, b) + half))
+        return rects
 
 
 def parse(text: str, cell_size: float = 1.0) -> Grid:

@@ -72,6 +72,9 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
     ``"arm"`` (every link and the end effector).
     """
     check_arm(n_links, link_length)
+    if grid is not None and grid.cell_size != link_length:
+        raise ValueError(f"the grid's cells are {grid.cell_size} wide but the links {link_length} long; "
+                         "parse the map with cell_size=link_length")
     if collision not in COLLISIONS:
         raise ValueError(f"collision must be one of {COLLISIONS}, got {collision!r}")
     n_links = int(n_links)
@@ -127,13 +130,9 @@ def make_arm(n_links: int = 10, link_length: float = 1.0, task: str = "reach",
     ET.SubElement(world, "camera", name="top", pos=_fmt(0, 0, height), xyaxes="1 0 0 0 1 0", fovy=_fmt(fovy))
 
     if grid is not None:
-        for (r0, c0), (r1, c1) in grid.wall_boxes():
-            top_left = grid.cell_center((r0, c0))
-            bottom_right = grid.cell_center((r1, c1))
-            centre = (top_left + bottom_right) / 2
-            size = (abs(bottom_right - top_left) + L) / 2
+        for (r0, c0), lo, hi in grid.wall_rects():
             ET.SubElement(world, "geom", name=f"wall_{r0}_{c0}", type="box", material="wall",
-                          pos=_fmt(*centre, 0), size=_fmt(*size, WALL_HALF_HEIGHT * L),
+                          pos=_fmt(*(lo + hi) / 2, 0), size=_fmt(*(hi - lo) / 2, WALL_HALF_HEIGHT * L),
                           contype=str(WALL_BIT), conaffinity="0")
 
     # The target marker: a red cross on a mocap body, moved by the task, never colliding.

@@ -299,10 +299,8 @@ def _draw_map(ax, grid) -> None:
     """Walls as grey cells, the target cell marked, faint cell lines; axes in link lengths."""
     x0, x1, y0, y1 = grid.bounds()
     s = grid.cell_size
-    for (r0, c0), (r1, c1) in grid.wall_boxes():
-        left, top = grid.cell_center((r0, c0)) + [-s / 2, s / 2]
-        ax.add_patch(patches.Rectangle((left, top - (r1 - r0 + 1) * s), (c1 - c0 + 1) * s, (r1 - r0 + 1) * s,
-                                       color="0.55", lw=0))
+    for _, lo, hi in grid.wall_rects():
+        ax.add_patch(patches.Rectangle(lo, *(hi - lo), color="0.55", lw=0))
     ax.add_patch(patches.Rectangle(grid.cell_center(grid.target) - s / 2, s, s, color="red", alpha=0.15, lw=0))
     _draw_target(ax, grid.cell_center(grid.target), size=8)
     for axis in (ax.xaxis, ax.yaxis):  # integer ticks: cell centres when cells are one link long

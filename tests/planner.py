@@ -31,10 +31,7 @@ def bfs_path(grid, start):
 def _wall_clearance(grid, point):
     """Distance from a point to the nearest wall box (inf without walls)."""
     best = np.inf
-    half = grid.cell_size / 2
-    for (r0, c0), (r1, c1) in grid.wall_boxes():
-        lo = np.minimum(grid.cell_center((r0, c0)), grid.cell_center((r1, c1))) - half
-        hi = np.maximum(grid.cell_center((r0, c0)), grid.cell_center((r1, c1))) + half
+    for _, lo, hi in grid.wall_rects():
         best = min(best, np.linalg.norm(np.maximum(0, np.maximum(lo - point, point - hi))))
     return best
 
@@ -46,7 +43,7 @@ def plan_episode(env, margin=0.35, lookahead=2, max_steps=1000):
     n = physics.model.nu
     scratch = mujoco.MjData(physics.model.ptr)
     site = mujoco.mj_name2id(physics.model.ptr, mujoco.mjtObj.mjOBJ_SITE, "end_effector")
-    lows, highs = task._low, task._high
+    lows, highs = task.joint_limits
 
     def ee_at(q):
         scratch.qpos[:] = q

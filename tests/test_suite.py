@@ -286,3 +286,22 @@ def test_bad_maps_through_load():
         suite.load("navigate", "default", task_kwargs={"grid": "T#......\n##......\n....B...\n", "n_links": 3})
     with pytest.raises(ValueError, match="start cell .* is inside a wall"):
         suite.load("navigate", "default", task_kwargs={"grid": "T.......\n........\n....B..#\n", "n_links": 3})
+
+
+def test_wall_on_the_last_step_still_has_discount_zero():
+    grid = "T....##..\n....B....\n.........\n"  # links 1-2 swing into the wall above them
+    env = suite.load("navigate", "default", task_kwargs={"n_links": 4, "grid": grid, "collision": "arm",
+                                                         "max_steps": 3})
+    env.reset()
+    steps = [env.step(_base_turn(4)) for _ in range(3)]
+    assert steps[-1].last() and steps[-1].reward == navigate.WALL_REWARD and steps[-1].discount == 0.0
+
+
+def test_max_steps_counts_decisions_whatever_the_substeps():
+    for n_sub_steps in (5, 40):
+        env = suite.load("navigate", "default", task_kwargs={"max_steps": 6},
+                         environment_kwargs={"n_sub_steps": n_sub_steps})
+        step, n = env.reset(), 0
+        while not step.last():
+            step, n = env.step(np.zeros(20, np.int8)), n + 1
+        assert n == 6 and step.discount == 1.0

@@ -23,7 +23,6 @@ DELTA_Q = np.pi / 50          # rad per decision
 CONTROL_TIMESTEP = 0.1        # s of physics per decision: the servos settle a step to ~1e-4 rad
 MAX_STEPS = 1000
 WALL_REWARD = -10.0
-COLLISIONS = model_lib.COLLISIONS
 
 SUITE = containers.TaggedTasks()
 
@@ -36,17 +35,14 @@ def joint_deltas(bits: np.ndarray) -> np.ndarray:
 def _make(grid_text, random, n_links, link_length, collision, max_steps, environment_kwargs):
     model_lib.check_arm(n_links, link_length)
     grid = grid_lib.parse(grid_text, cell_size=link_length)
-    grid_lib.check_start(grid, (n_links * link_length, 0.0))
     if not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
     xml = model_lib.make_arm(n_links, link_length, task="navigate", grid=grid, collision=collision)
     physics = common.Physics.from_xml_string(xml)
-    task = Navigate(grid, n_links=n_links, random=random)
+    grid_lib.check_start(grid, physics.end_effector_position())  # the home pose, from MuJoCo
+    task = Navigate(grid, n_links=n_links, max_steps=max_steps, random=random)
     n_sub_steps = int(round(CONTROL_TIMESTEP / physics.timestep()))
-    # Half a step short of max_steps decisions, so float rounding cannot add a step.
-    time_limit = (max_steps - 0.5) * n_sub_steps * physics.timestep()
-    return common.make_environment(physics, task, environment_kwargs, n_sub_steps=n_sub_steps,
-                                   time_limit=time_limit)
+    return common.make_environment(physics, task, environment_kwargs, n_sub_steps=n_sub_steps)
 
 
 @SUITE.add()
@@ -66,9 +62,11 @@ def maze(random=None, n_links=10, link_length=1.0, grid=grid_lib.MAZE_MAP, colli
 class Navigate(base.Task):
     """Move the end effector through the grid to the target cell without touching a wall."""
 
-    def __init__(self, grid: grid_lib.Grid, n_links: int, random=None):
+    def __init__(self, grid: grid_lib.Grid, n_links: int, max_steps: int = MAX_STEPS, random=None):
         super().__init__(random=random)
         self.grid = grid
+        self.max_steps = int(max_steps)
+        self._steps = 0
         self.distances = grid.distances()
         self._n_links = int(n_links)
         ranges = [r or (-np.inf, np.inf) for r in model_lib.joint_ranges(self._n_links, "navigate")]
@@ -87,6 +85,7 @@ class Navigate(base.Task):
         cell = physics.cell(self.grid)
         self._distance, self._state = int(self.distances[cell]), self.grid.index(cell)
         self._reward, self._done, self.hit_wall = 0.0, False, False
+        self._steps = 0
 
     def before_step(self, action, physics):
         deltas = joint_deltas(common.check_bits(action, self._n_links))
@@ -95,7 +94,13 @@ class Navigate(base.Task):
         np.maximum(self._targets, self._low, out=self._targets)
         physics.set_control(self._targets)
 
+    @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lows, highs) of the joint targets, radians (-inf/inf for the free base joint)."""
+        return self._low, self._high
+
     def after_step(self, physics):
+        self._steps += 1
         ee = physics.end_effector_position()
         cell = self.grid.cell_of(ee)
         # Outside the map (the episode is then over) the nearest cell stands in as the state.
@@ -123,7 +128,11 @@ class Navigate(base.Task):
         return self._reward
 
     def get_termination(self, physics):
-        return 0.0 if self._done else None
+        # Counted here, not by a time limit: a wall or the target on the last step still ends
+        # the episode with discount 0, and n_sub_steps does not change the step count.
+        if self._done:
+            return 0.0
+        return 1.0 if self._steps >= self.max_steps else None
 
     def distance_to_target(self, physics=None) -> int:
         """BFS distance d of the end effector's cell at the last decision (SPEC.md §3);
