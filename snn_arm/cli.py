@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import pathlib
 import sys
@@ -11,6 +12,39 @@ import sys
 # cores. Set before numpy loads (the subcommands import it lazily).
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+
+def positive(kind):
+    """An argparse type: a positive (finite) int or float."""
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            value = None
+        if value is None or not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"must be a positive {kind.__name__}, got {text!r}")
+        return value
+    parse.__name__ = kind.__name__
+    return parse
+
+
+def non_negative_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def _size(text):
+    from snn_arm import render
+
+    try:
+        return render.parse_size(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _export_models(args) -> int:
@@ -70,7 +104,7 @@ def _bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from snn_arm import render  # imports no MuJoCo: registering cannot fail on a broken GL
+    from snn_arm import render  # imports no MuJoCo: the command is there even when GL is broken
 
     parser = argparse.ArgumentParser(prog="snn-arm", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -81,14 +115,33 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run an experiment spec (tasks/*.toml): every method x run")
     p.add_argument("spec", help="a spec file, e.g. tasks/fig5_2_constant.toml")
     p.add_argument("--out", help="results folder (default: results/<spec name>)")
-    p.add_argument("--runs", type=int, help="override the spec's number of runs")
-    p.add_argument("--episodes", type=int, help="override the spec's episodes per run")
-    p.add_argument("--seed", type=int, help="override the spec's seed")
-    p.add_argument("--workers", type=int, help="parallel processes (default: one per core)")
+    p.add_argument("--runs", type=positive(int), help="override the spec's number of runs")
+    p.add_argument("--episodes", type=positive(int), help="override the spec's episodes per run")
+    p.add_argument("--seed", type=non_negative_int, help="override the spec's seed")
+    p.add_argument("--workers", type=positive(int), help="parallel processes (default: one per core)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.set_defaults(func=_run)
 
-    render.add_parser(sub)
+    p = sub.add_parser(
+        "render", help="write a video of episodes seen from the top camera (mp4 or gif)",
+        description="Plays episodes of a task (a random policy, or a trained network from a run .npz) and "
+                    "writes a video from the top camera, frames sampled from the physics substeps. "
+                    "OpenGL backend: MUJOCO_GL (default egl).")
+    p.add_argument("domain", help="reach or navigate")
+    p.add_argument("task", help="e.g. constant, binary, default, maze")
+    p.add_argument("--weights", metavar="FILE", help="a run .npz from snn-arm run; its last snapshot is played "
+                                                     "(default: uniformly random bits)")
+    p.add_argument("--greedy", action="store_true", help="play the network's greedy policy, not its softmax")
+    p.add_argument("--beta", type=positive(float),
+                   help="softmax beta (default: the method's, from the run folder's spec.json)")
+    p.add_argument("--episodes", type=positive(int), default=1, help="episodes to play (default: 1)")
+    p.add_argument("--out", help="video file, .mp4 or .gif (default: renders/<domain>_<task>.mp4)")
+    p.add_argument("--size", type=_size, default=render.DEFAULT_SIZE, metavar="WxH",
+                   help="frame size in pixels (default: 480x480)")
+    p.add_argument("--fps", type=positive(float), default=render.DEFAULT_FPS,
+                   help="frames per second (default: 30)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seeds the task and the policy (default: 0)")
+    p.set_defaults(func=render.run)
 
     p = sub.add_parser("plot", help="make the figures of results folders (into DIR/figures/), no re-training")
     p.add_argument("dirs", nargs="+", metavar="DIR", help="a results folder of `snn-arm run`")
@@ -101,14 +154,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="a scaled-down first look (3 runs, 1/4 of the episodes)")
     p.add_argument("--out", default="results/reproduce", help="output folder (default: results/reproduce)")
     p.add_argument("--tasks", default="tasks", help="folder of the specs (default: tasks)")
-    p.add_argument("--runs", type=int, help="override every spec's runs")
-    p.add_argument("--episode-scale", type=float, help="multiply every spec's episodes by this")
-    p.add_argument("--workers", type=int, help="parallel processes (default: one per core)")
+    p.add_argument("--runs", type=positive(int), help="override every spec's runs")
+    p.add_argument("--episode-scale", type=positive(float), help="multiply every spec's episodes by this")
+    p.add_argument("--workers", type=positive(int), help="parallel processes (default: one per core)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted reproduction in --out")
     p.set_defaults(func=_reproduce)
 
     p = sub.add_parser("bench", help="measure settling, env.step against raw mj_step, learner and render cost")
-    p.add_argument("--decisions", type=int, default=5000, help="decisions per throughput measurement")
+    p.add_argument("--decisions", type=positive(int), default=5000, help="decisions per throughput measurement")
     p.add_argument("--results", help="also report the wall time of a reproduction in this folder")
     p.set_defaults(func=_bench)
     return parser
@@ -118,8 +171,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, KeyError, FileNotFoundError) as error:
-        # Bad input: one clear line, no traceback.
+    except (ValueError, OSError) as error:
+        # Bad input or an unusable path: one clear line, no traceback.
         print(f"snn-arm {args.command}: error: {error}", file=sys.stderr)
         return 2
 

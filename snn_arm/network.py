@@ -87,12 +87,15 @@ class Network:
         """The environment action that the winners encode (for bits: the winner's index)."""
         return (winners + self._action_low).astype(self.action_dtype).reshape(self.action_shape)
 
-    def policy(self, weights: np.ndarray, rng: np.random.Generator, beta: float | None = None):
-        """``act(observation) -> action`` under fixed ``weights``: the softmax policy at
-        ``beta``, or the greedy one (top neuron per population) when beta is None."""
+    def policy(self, weights: np.ndarray, rng: np.random.Generator, beta: float | None = None,
+               epsilon: float | None = None):
+        """``act(observation) -> action`` under fixed ``weights``: softmax at ``beta``,
+        epsilon-greedy at ``epsilon``, or greedy (top neuron per population) when neither."""
         def act(observation):
             u = self.potentials(self.state(observation), weights)
-            return self.action(greedy(u, rng) if beta is None else sample(softmax(u, beta), rng))
+            if beta is not None:
+                return self.action(sample(softmax(u, beta), rng))
+            return self.action(greedy(u, rng) if epsilon is None else epsilon_greedy(u, epsilon, rng))
         return act
 
 

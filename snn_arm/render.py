@@ -18,7 +18,6 @@ register the command even when the backend cannot load, and report that in one l
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import gc
 import os
@@ -33,7 +32,7 @@ VIDEO_FORMATS = (".mp4", ".gif")
 DEFAULT_SIZE = (480, 480)     # width, height in pixels
 DEFAULT_FPS = 30.0
 HOLD_SECONDS = 0.5            # the final frame of each episode is held this long
-DEFAULT_BETA = {"navigate": 50.0, "reach": 2.5}   # the thesis's softmax beta per domain (SPEC.md §6)
+DEFAULT_BETA = {"navigate": 50.0, "reach": 2.5}   # VF global's beta (SPEC.md §6), for a run file without its spec
 TRAIL_RGBA = np.array([1.0, 0.55, 0.0, 1.0], np.float32)   # amber, apart from arm blue and target red
 TRAIL_SPACING = 1.0           # EE radii: the trail gets a point when the EE moved this far
 MAX_TRAIL = 400               # segments drawn, the newest; each is a geom, and geoms cost render time
@@ -343,6 +342,25 @@ def random_policy(action_spec, rng: np.random.Generator):
     return act
 
 
+def trained_activation(weights_path) -> dict | None:
+    """{"beta": b} or {"epsilon": e} of the method a run file was trained with, read from
+    the spec.json of its results folder (DIR/runs/<method>/run_<r>.npz), or None."""
+    import json
+
+    path = pathlib.Path(weights_path)
+    spec_file = path.parent.parent.parent / "spec.json"
+    if not spec_file.exists():
+        return None
+    from snn_arm import experiment, learners
+
+    spec = experiment.Spec.from_dict(json.loads(spec_file.read_text()))
+    for method in spec.methods:
+        if method.slug == path.parent.name:
+            params = {**learners.DEFAULTS[method.learner], **method.params}
+            return {"epsilon": params["epsilon"]} if "epsilon" in params else {"beta": params["beta"]}
+    return None
+
+
 def load_weights(path, network) -> np.ndarray:
     """The last snapshot in a runner's run .npz, checked against ``network``'s shape."""
     path = pathlib.Path(path)
@@ -363,50 +381,6 @@ def load_weights(path, network) -> np.ndarray:
         raise ValueError(f"the weights in {path} have shape {weights.shape}, but this task's network "
                          f"(state x action neurons) needs {expected}; were they trained on another task?")
     return weights
-
-
-def _size_arg(text):
-    try:
-        return parse_size(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
-
-
-def _positive(kind):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            value = None
-        if value is None or not (np.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"must be a positive {kind.__name__}, got {text!r}")
-        return value
-    parse.__name__ = kind.__name__
-    return parse
-
-
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Registers the ``render`` subcommand on an argparse ``subparsers`` object."""
-    p = subparsers.add_parser(
-        "render", help="write a video of episodes seen from the top camera (mp4 or gif)",
-        description="Plays episodes of a task (a random policy, or a trained network from a run .npz) and "
-                    "writes a video from the top camera, frames sampled from the physics substeps. "
-                    "OpenGL backend: MUJOCO_GL (default egl).")
-    p.add_argument("domain", help="reach or navigate")
-    p.add_argument("task", help="e.g. constant, binary, default, maze")
-    p.add_argument("--weights", metavar="FILE", help="a run .npz from snn-arm run; its last snapshot is played "
-                                                     "(default: uniformly random bits)")
-    p.add_argument("--greedy", action="store_true", help="play the network's greedy policy, not its softmax")
-    p.add_argument("--beta", type=_positive(float),
-                   help="softmax beta (default: 50 for navigate, 2.5 for reach)")
-    p.add_argument("--episodes", type=_positive(int), default=1, help="episodes to play (default: 1)")
-    p.add_argument("--out", help="video file, .mp4 or .gif (default: renders/<domain>_<task>.mp4)")
-    p.add_argument("--size", type=_size_arg, default=DEFAULT_SIZE, metavar="WxH",
-                   help="frame size in pixels (default: 480x480)")
-    p.add_argument("--fps", type=_positive(float), default=DEFAULT_FPS, help="frames per second (default: 30)")
-    p.add_argument("--seed", type=int, default=0, help="seeds the task and the policy (default: 0)")
-    p.set_defaults(func=run)
-    return p
 
 
 def run(args) -> int:
@@ -438,9 +412,16 @@ def _render(args) -> int:
     else:
         network = net.Network(env.observation_spec(), env.action_spec())
         weights = load_weights(args.weights, network)
-        beta = args.beta if args.beta is not None else DEFAULT_BETA[args.domain]
-        policy = network.policy(weights, rng, beta=None if args.greedy else beta)
-        what = f"{args.weights} ({'greedy' if args.greedy else f'softmax, beta {beta:g}'})"
+        if args.greedy:
+            policy, what = network.policy(weights, rng), "greedy"
+        else:
+            activation = {"beta": args.beta} if args.beta is not None else trained_activation(args.weights)
+            if activation is None:
+                activation = {"beta": DEFAULT_BETA[args.domain]}
+                print(f"no spec.json beside {args.weights}: playing softmax at beta {activation['beta']:g}")
+            policy = network.policy(weights, rng, **activation)
+            what = ", ".join(f"{k} {v:g}" for k, v in activation.items())
+        what = f"{args.weights} ({what})"
     result = render_episodes(env, policy, args.episodes, out, size=args.size, fps=args.fps,
                              title=f"{args.domain}/{args.task}")
     print(f"{out}: {args.episodes} episode(s) of {args.domain}/{args.task}, policy {what}")

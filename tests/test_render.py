@@ -1,7 +1,6 @@
 """Rollout videos: frames show what the camera sees, videos hold the frames they should,
 rendering leaves the episode as it was, and failures are one clear line."""
 
-import argparse
 import os
 import re
 import subprocess
@@ -12,6 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from snn_arm import cli as snn_cli
 from snn_arm import network as net
 from snn_arm import render, suite
 
@@ -40,9 +40,8 @@ def is_grey(rgb):
 
 
 def cli(argv):
-    parser = argparse.ArgumentParser(prog="snn-arm")
-    render.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
+    """The command without cli.main's error printing, so a test sees the exception."""
+    args = snn_cli.build_parser().parse_args(argv)
     return args.func(args)
 
 
@@ -156,9 +155,8 @@ def test_rendering_leaves_the_episode_unchanged_up_to_the_wall_touch(tmp_path):
 ])
 def test_no_opengl_context_is_one_clear_line(tmp_path, backend, cause):
     out = tmp_path / "x.mp4"
-    code = ("import argparse, sys; from snn_arm import render; p = argparse.ArgumentParser(prog='snn-arm'); "
-            "render.add_parser(p.add_subparsers()); "
-            f"a = p.parse_args(['render', 'reach', 'constant', '--out', {str(out)!r}]); sys.exit(a.func(a))")
+    code = ("import sys; from snn_arm import cli; "
+            f"sys.exit(cli.main(['render', 'reach', 'constant', '--out', {str(out)!r}]))")
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["MUJOCO_GL"] = backend
     done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
