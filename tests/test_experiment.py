@@ -164,5 +164,9 @@ def test_cli_run_with_overrides(tmp_path, capsys):
     assert str(out / "results.json") in printed and "vf_local" in printed
     stored = json.loads((out / "spec.json").read_text())
     assert (stored["runs"], stored["episodes"], stored["seed"]) == (1, 30, 4)
-    assert cli.main(["run", str(spec_file), "--runs", "0"]) == 2
-    assert "runs: must be >= 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["run", str(spec_file), "--runs", "0"])
+    assert exit_.value.code == 2 and "argument --runs: must be a positive int, got '0'" in capsys.readouterr().err
+    spec_file.write_text(spec_file.read_text().replace("runs = 5", "runs = -5"))
+    assert cli.main(["run", str(spec_file), "--out", str(tmp_path / "o2")]) == 2
+    assert "runs: must be >= 1, got -5" in capsys.readouterr().err and not (tmp_path / "o2").exists()
