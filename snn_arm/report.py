@@ -47,7 +47,11 @@ CLAIM_RULES = f"""\
 
 
 def scaled(spec: experiment.Spec, runs: int | None, episode_scale: float | None) -> experiment.Spec:
-    """The spec with fewer runs or episodes (never below 1 of each)."""
+    """The spec with another number of runs, or its episodes scaled (at least 1)."""
+    if runs is not None and not (isinstance(runs, int) and runs >= 1):
+        raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
+    if episode_scale is not None and not (math.isfinite(episode_scale) and episode_scale > 0):
+        raise ValueError(f"episode_scale must be a positive number, got {episode_scale!r}")
     changes = {}
     if runs is not None:
         changes["runs"] = runs
@@ -90,10 +94,12 @@ def reproduce(out, tasks_dir="tasks", quick=False, runs=None, episode_scale=None
         plots.learning_curves_figure(complex_dirs, out / "fig5_8_complex.png",
                                      labels=[d.name.split("complex_")[-1] for d in complex_dirs],
                                      title="reach/complex_*: VF global (softmax), the four target rules (fig 5.8)")
-    label = ("QUICK RUN: a scaled-down first look "
-             f"({runs} runs, {episode_scale:g} x the thesis's episodes), not the thesis's settings"
-             if quick or runs is not None or episode_scale is not None else
-             "Full run with the thesis's settings (SPEC.md §6)")
+    thesis = [experiment.load_spec(p) for p in find_specs(tasks_dir)]
+    if all((s.runs, s.episodes) == (t.runs, t.episodes) for s, t in zip(specs, thesis)):
+        label = "Full run with the thesis's settings (SPEC.md §6)"
+    else:
+        label = ("QUICK RUN: a scaled-down first look (" + ", ".join(
+            f"{s.name} {s.runs} x {s.episodes}" for s in specs) + " runs x episodes), not the thesis's settings")
     path = write_report(out, specs, label, reproduce_seconds=time.perf_counter() - started)
     return path
 
@@ -132,7 +138,7 @@ def _by_learner(results, learner, activation="softmax"):
         greedy = "epsilon" in m["params"]
         if m["learner"] == learner and greedy == (activation == "epsilon_greedy"):
             return name
-    raise KeyError(f"no {learner} ({activation}) method in {results['spec']['name']}")
+    raise ValueError(f"no {learner} ({activation}) method in {results['spec']['name']}")
 
 
 def _verdict(holds: bool) -> str:

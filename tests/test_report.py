@@ -20,7 +20,7 @@ def tiny_reproduction(tmp_path_factory):
 def test_report_has_every_experiment_claim_and_figure(tiny_reproduction):
     out, path = tiny_reproduction
     text = path.read_text()
-    assert "QUICK RUN" in text and "1 runs, 0.002 x the thesis's episodes" in text
+    assert "QUICK RUN" in text and "fig5_2_constant 1 x 50," in text and "fig5_12_navigate 1 x 2 " in text
     specs = [experiment.load_spec(p) for p in report.find_specs(ROOT / "tasks")]
     for spec in specs:
         assert f"Figure {spec.figure}: {spec.title}" in text
@@ -86,3 +86,27 @@ def test_claim_3_verdict_follows_the_numbers(tmp_path, cma_binary, vf_binary, ho
     rows = report.claims(tmp_path, _specs("fig5_2_constant", "fig5_2_binary"))
     verdict = dict((text[:20], v) for text, v, _ in rows)["On reach/binary ever"]
     assert verdict == ("**holds**" if holds else "**does not hold**")
+
+
+def test_label_and_overrides_are_checked(tmp_path):
+    one = tmp_path / "tasks"
+    one.mkdir()
+    (one / "fig5_12_navigate.toml").write_text((ROOT / "tasks" / "fig5_12_navigate.toml").read_text())
+    spec = experiment.load_spec(one / "fig5_12_navigate.toml")
+    with pytest.raises(ValueError, match="runs must be an integer >= 1, got 0"):
+        report.scaled(spec, 0, None)
+    with pytest.raises(ValueError, match="episode_scale must be a positive number, got nan"):
+        report.scaled(spec, None, float("nan"))
+    # --runs alone is a scaled-down run too, and says so.
+    path = report.reproduce(tmp_path / "out", tasks_dir=one, runs=1, episode_scale=0.002, workers=1,
+                            progress_bar=False)
+    assert "QUICK RUN" in path.read_text() and "fig5_12_navigate 1 x 2 runs x episodes" in path.read_text()
+
+
+def test_claim_2_verdict_follows_the_numbers(tmp_path):
+    _fake_results(tmp_path, "fig5_3_epsilon_greedy", {
+        "VF local softmax": ("vf_local", {"beta": 1.5}, 1.0), "VF global softmax": ("vf_global", {"beta": 2.5}, 0.4),
+        "VF local epsilon-greedy": ("vf_local", {"epsilon": 0.03}, 5.0),
+        "VF global epsilon-greedy": ("vf_global", {"epsilon": 0.03}, 0.3)})
+    rows = report.claims(tmp_path, _specs("fig5_3_epsilon_greedy"))
+    assert rows[0][1] == "**does not hold**" and "vf_global: softmax 0.400 vs epsilon-greedy 0.300" in rows[0][2]
