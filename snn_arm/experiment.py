@@ -45,6 +45,8 @@ CHECKPOINT_SECONDS = 30.0
 _SPEC_KEYS = {"title", "figure", "domain", "task", "task_kwargs", "runs", "episodes", "seed", "eval_every",
               "eval_episodes", "methods"}
 _METHOD_KEYS = {"name", "learner", "alpha", "beta", "epsilon", "sigma0", "options"}
+_LEARNER_KEYS = {"cma_es": ("beta", "sigma0", "options"), "reinforce": ("alpha", "beta"),
+                 "vf_local": ("alpha", "beta", "epsilon"), "vf_global": ("alpha", "beta", "epsilon")}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,6 +107,9 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
     unknown = set(data) - _SPEC_KEYS
     if unknown:
         raise SpecError(f"unknown field {sorted(unknown)[0]!r}; valid fields: {', '.join(sorted(_SPEC_KEYS))}")
+    for key in ("title", "figure"):
+        if key in data and not isinstance(data[key], str):
+            raise SpecError(f"{key}: must be a string, got {data[key]!r}")
     for key in ("domain", "task", "methods"):
         if key not in data:
             raise SpecError(f"{key}: missing")
@@ -135,6 +140,10 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
             raise SpecError(f"{where}.learner: unknown learner {learner!r}; valid learners: "
                             f"{', '.join(learners_lib.LEARNERS)}")
         params = {key: value for key, value in m.items() if key not in ("name", "learner")}
+        for key in params:
+            if key not in _LEARNER_KEYS[learner]:
+                raise SpecError(f"{where}.{key}: {learner} does not use {key}; it takes "
+                                f"{', '.join(_LEARNER_KEYS[learner])}")
         if "alpha" in params:
             _number(params["alpha"], f"{where}.alpha", low=0)
         if "beta" in params:
@@ -145,10 +154,12 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
             _number(params["epsilon"], f"{where}.epsilon", low=0, high=1)
             if "beta" in params:
                 raise SpecError(f"{where}: give beta (softmax) or epsilon (epsilon-greedy), not both")
-            if learner in ("reinforce", "cma_es"):
-                raise SpecError(f"{where}.epsilon: {learner} plays the softmax policy; give beta instead")
-        if "options" in params and learner != "cma_es":
-            raise SpecError(f"{where}.options: only cma_es takes options")
+        if "options" in params and not isinstance(params["options"], dict):
+            raise SpecError(f"{where}.options: must be a table of pycma options")
+        # Stored resolved: table 5.1's values for what the spec leaves out.
+        defaults = {k: v for k, v in learners_lib.DEFAULTS[learner].items()
+                    if not ("epsilon" in params and k == "beta")}
+        params = {**defaults, **params}
         name_ = m.get("name", learner)
         if not isinstance(name_, str) or not name_:
             raise SpecError(f"{where}.name: must be a non-empty string")
@@ -340,17 +351,20 @@ def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, 
     from tqdm import tqdm
 
     out = pathlib.Path(out)
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     spec_file = out / "spec.json"
-    if spec_file.exists():
+    wanted = json.loads(json.dumps(spec.to_dict()))
+    if (out / "runs").exists():  # results to protect (a spec.json alone holds none)
         if not resume:
             raise ValueError(f"{out} already holds results; pass --resume to continue them or choose another --out")
-        stored = json.loads(spec_file.read_text())
-        if stored != json.loads(json.dumps(spec.to_dict())):
-            diff = sorted(k for k in stored if stored.get(k) != json.loads(json.dumps(spec.to_dict())).get(k))
+        stored = json.loads(spec_file.read_text()) if spec_file.exists() else {}
+        if stored != wanted:
+            diff = sorted(k for k in wanted if stored.get(k) != wanted.get(k))
             raise ValueError(f"{out} holds results of a different spec (fields differ: {', '.join(diff)}); "
                              "choose another --out")
     else:
-        atomic_write(spec_file, lambda f: f.write(json.dumps(spec.to_dict(), indent=1).encode()))
+        atomic_write(spec_file, lambda f: f.write(json.dumps(wanted, indent=1).encode()))
     jobs = [(k, r) for k in range(len(spec.methods)) for r in range(spec.runs)
             if not run_path(out, spec.methods[k], r).exists()]
     workers = min(workers or os.cpu_count() or 1, max(1, len(jobs)))

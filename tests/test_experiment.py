@@ -32,12 +32,6 @@ def arrays(out, spec):
     return result
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "tasks").glob("*.toml")), ids=lambda p: p.stem)
-def test_every_thesis_spec_loads(path):
-    spec = experiment.load_spec(path)
-    assert spec.runs == 10 and spec.seed == 0 and spec.methods
-
-
 def test_vf_global_improves_on_reach_constant():
     """A short run with 4 links: the learned policy ends far nearer the target."""
     for seed in range(3):
@@ -139,7 +133,8 @@ def test_resume_refuses_a_different_spec(tmp_path):
     ({"methods": [{"learner": "vf_local", "beta": 0}]}, r"methods\[0\].beta: must be > 0, got 0"),
     ({"methods": [{"learner": "vf_local", "epsilon": 1.5}]}, r"methods\[0\].epsilon: must be <= 1, got 1.5"),
     ({"methods": [{"learner": "vf_local", "epsilon": -0.5}]}, r"methods\[0\].epsilon: must be >= 0"),
-    ({"methods": [{"learner": "reinforce", "epsilon": 0.1}]}, r"methods\[0\].epsilon: reinforce plays the softmax"),
+    ({"methods": [{"learner": "reinforce", "epsilon": 0.1}]},
+     r"methods\[0\].epsilon: reinforce does not use epsilon; it takes alpha, beta"),
     ({"methods": [{"learner": "vf_local", "gamma": 0.9}]}, r"methods\[0\]: unknown field 'gamma'"),
     ({"runs": 0}, "runs: must be >= 1, got 0"),
     ({"episodes": 2.5}, "episodes: must be an integer"),
@@ -170,3 +165,40 @@ def test_cli_run_with_overrides(tmp_path, capsys):
     spec_file.write_text(spec_file.read_text().replace("runs = 5", "runs = -5"))
     assert cli.main(["run", str(spec_file), "--out", str(tmp_path / "o2")]) == 2
     assert "runs: must be >= 1, got -5" in capsys.readouterr().err and not (tmp_path / "o2").exists()
+
+
+def test_methods_take_only_their_own_hyperparameters_and_are_stored_resolved():
+    with pytest.raises(experiment.SpecError, match=r"methods\[0\].alpha: cma_es does not use alpha; it takes beta"):
+        experiment.parse_spec(tiny(methods=[{"learner": "cma_es", "alpha": 0.1}]))
+    with pytest.raises(experiment.SpecError, match=r"methods\[0\].sigma0: vf_global does not use sigma0"):
+        experiment.parse_spec(tiny(methods=[{"learner": "vf_global", "sigma0": 2.0}]))
+    spec = experiment.parse_spec(tiny(methods=[{"learner": "cma_es"}, {"learner": "vf_local", "epsilon": 0.1}]))
+    assert spec.methods[0].params == {"beta": 1.0, "sigma0": 1.0}
+    assert spec.methods[1].params == {"alpha": 0.02, "epsilon": 0.1}
+
+
+# SPEC.md §6: task, then per method (learner, alpha, beta or epsilon), episodes.
+THESIS = {
+    "fig5_2_constant": ("constant", [("cma_es", None, 1.0), ("reinforce", 0.005, 1.0), ("vf_local", 0.02, 1.5),
+                                     ("vf_global", 0.02, 2.5)], 25000),
+    "fig5_2_binary": ("binary", [("cma_es", None, 1.0), ("reinforce", 0.005, 1.0), ("vf_local", 0.02, 1.5),
+                                 ("vf_global", 0.02, 2.5)], 50000),
+    "fig5_3_epsilon_greedy": ("constant", [("vf_local", 0.02, 1.5), ("vf_global", 0.02, 2.5),
+                                           ("vf_local", 0.001, "eps 0.03"), ("vf_global", 0.001, "eps 0.03")], 25000),
+    "fig5_4_complex_constant": ("complex_constant", [("vf_global", 0.002, 2.5)], 50000),
+    "fig5_5_complex_bit": ("complex_bit", [("vf_global", 0.002, 2.5)], 50000),
+    "fig5_6_complex_or": ("complex_or", [("vf_global", 0.002, 2.5)], 50000),
+    "fig5_7_complex_xor": ("complex_xor", [("vf_global", 0.002, 2.5)], 50000),
+    "fig5_12_navigate": ("default", [("vf_global", 0.001, 50.0)], 1000),
+}
+
+
+@pytest.mark.parametrize("name", sorted(THESIS))
+def test_thesis_specs_match_spec_md(name):
+    spec = experiment.load_spec(ROOT / "tasks" / f"{name}.toml")
+    task, methods, episodes = THESIS[name]
+    assert (spec.task, spec.episodes, spec.runs, spec.seed) == (task, episodes, 10, 0)
+    got = [(m.learner, m.params.get("alpha"),
+            f"eps {m.params['epsilon']}" if "epsilon" in m.params else m.params["beta"]) for m in spec.methods]
+    assert got == methods
+    assert sorted(p.stem for p in (ROOT / "tasks").glob("*.toml")) == sorted(THESIS)
