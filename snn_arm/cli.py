@@ -52,9 +52,11 @@ def _export_models(args) -> int:
 
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    from snn_arm import experiment
+
     for name in model.DEFAULT_MODELS:
         path = out / f"{name}.xml"
-        path.write_text(model.default_model(name))
+        experiment.atomic_write(path, lambda f, name=name: f.write(model.default_model(name).encode()))
         print(path)
     return 0
 

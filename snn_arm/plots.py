@@ -86,8 +86,7 @@ def figures_dir(results_dir) -> pathlib.Path:
 
 def _save(fig, path) -> pathlib.Path:
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
+    experiment.atomic_write(path, lambda f: fig.savefig(f, dpi=DPI, format="png"))
     plt.close(fig)
     return path
 

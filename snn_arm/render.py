@@ -220,15 +220,21 @@ def _video_writer(path: pathlib.Path, fps: float):
     import imageio.v2 as imageio
 
     path.parent.mkdir(parents=True, exist_ok=True)
+    # Written under a temporary name and renamed when complete: an interrupted or failed
+    # render leaves no truncated video behind.
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     if path.suffix.lower() == ".mp4":
-        writer = imageio.get_writer(path, format="FFMPEG", fps=fps, codec="libx264", macro_block_size=2,
+        writer = imageio.get_writer(tmp, format="FFMPEG", fps=fps, codec="libx264", macro_block_size=2,
                                     ffmpeg_log_level="error")
     else:
-        writer = imageio.get_writer(path, format="GIF", duration=1000.0 / fps, loop=0)
+        writer = imageio.get_writer(tmp, format="GIF", duration=1000.0 / fps, loop=0)
     try:
         yield writer
+        writer.close()
+        os.replace(tmp, path)
     finally:
         writer.close()
+        tmp.unlink(missing_ok=True)
 
 
 @contextlib.contextmanager

@@ -79,7 +79,7 @@ def test_targets_settle_without_instability(n_links, link_length):
         mujoco.mj_step(m, d, n_sub_steps)
         assert np.abs(d.qpos - target).max() < SETTLE_TOLERANCE
         assert np.abs(d.qvel).max() < 1e-2
-    assert sum(w.number for w in d.warning) == 0
+        assert sum(w.number for w in d.warning) == 0  # mj_resetData clears them: check every case
 
 
 def test_exported_models_match_the_generator(tmp_path):
