@@ -49,6 +49,14 @@ def _best_of(repeats: int, run) -> float:
     return best
 
 
+def _play(env, actions) -> None:
+    """Steps ``env`` through ``actions``, resetting after each episode."""
+    env.reset()
+    for action in actions:
+        if env.step(action).last():
+            env.reset()
+
+
 def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int = 0, repeats: int = 3) -> dict:
     """Physics steps/s of ``env.step`` against raw ``mj_step`` on the same model and controls."""
     env = suite.load(domain, task, task_kwargs={"random": seed})
@@ -65,12 +73,6 @@ def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int 
         if resets[i]:
             env.reset()
 
-    def env_loop():
-        env.reset()
-        for action in actions:
-            if env.step(action).last():
-                env.reset()
-
     m = env.physics.model.ptr
     d = mujoco.MjData(m)
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -85,7 +87,7 @@ def physics_throughput(domain: str, task: str, decisions: int = 3000, seed: int 
             if resets[i]:
                 mujoco.mj_setState(m, d, home, spec)  # the cheapest reset to the home state
 
-    env_seconds, raw_seconds = _best_of(repeats, env_loop), _best_of(repeats, raw_loop)
+    env_seconds, raw_seconds = _best_of(repeats, lambda: _play(env, actions)), _best_of(repeats, raw_loop)
     return {
         "task": f"{domain}/{task}", "substeps_per_decision": n_sub, "decisions": decisions,
         "env_decisions_per_s": decisions / env_seconds,
@@ -120,13 +122,7 @@ def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: 
             agent.act(observation)
             agent.observe(reward, last)
 
-    def env_loop():
-        env.reset()
-        for action in actions:
-            if env.step(action).last():
-                env.reset()
-
-    env_seconds, learner_seconds = _best_of(repeats, env_loop), _best_of(repeats, learner_loop)
+    env_seconds, learner_seconds = _best_of(repeats, lambda: _play(env, actions)), _best_of(repeats, learner_loop)
     return {"task": f"{domain}/{task}", "learner": learner,
             "env_us_per_decision": 1e6 * env_seconds / decisions,
             "learner_us_per_decision": 1e6 * learner_seconds / decisions,
@@ -155,6 +151,9 @@ def render_rate(size=(480, 480), frames: int = 200) -> dict:
 
 
 def run(args) -> int:
+    results = pathlib.Path(args.results) if args.results else None
+    if results is not None and not list(results.glob("*/results.json")):
+        raise FileNotFoundError(f"no */results.json in {results}: is it a `snn-arm reproduce` folder?")
     print("Settling after a step to random reach targets from the home pose (10 links):")
     for t, err in settling().items():
         print(f"  t = {t:.2f} s  worst joint error {err:.2e} rad")
@@ -175,11 +174,16 @@ def run(args) -> int:
         r = learner_cost(domain, task, learner, params, decisions=args.decisions)
         print(f"  {r['task']:20s} {learner:10s} {r['env_us_per_decision']:12.1f} "
               f"{r['learner_us_per_decision']:11.1f} {r['learner_over_env']:12.0%}")
-    r = render_rate()
-    print(f"Rendering {r['size'][0]}x{r['size'][1]} (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): top camera "
-          f"{r['camera_fps']:.0f} frames/s; whole navigate episodes into mp4 {r['episode_fps']:.0f} frames/s")
-    if args.results:
-        _reproduction_time(pathlib.Path(args.results))
+    from snn_arm import render
+
+    try:
+        r = render_rate()
+        print(f"Rendering {r['size'][0]}x{r['size'][1]} (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): top camera "
+              f"{r['camera_fps']:.0f} frames/s; whole navigate episodes into mp4 {r['episode_fps']:.0f} frames/s")
+    except render.RenderError as error:
+        print(f"Rendering skipped: {error}")
+    if results is not None:
+        _reproduction_time(results)
     return 0
 
 
