@@ -116,7 +116,7 @@ def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: 
         if step.last():
             step = env.reset()
     def learner_loop():
-        agent = learners.make(learner, network.Network(env.observation_spec(), env.action_spec()), params,
+        agent = learners.make(learner, network.Network.from_env(env), params,
                               seed=seed)
         for observation, reward, last in zip(observations, rewards, lasts):
             agent.act(observation)

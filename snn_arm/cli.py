@@ -91,6 +91,10 @@ def _reproduce(args) -> int:
 def _plot(args) -> int:
     from snn_arm import plots
 
+    if args.labels is not None and not args.combined:
+        raise ValueError("--labels name the lines of the --combined figure; give --combined PATH too")
+    if args.labels is not None and len(args.labels) != len(args.dirs):
+        raise ValueError(f"{len(args.labels)} labels for {len(args.dirs)} result folders")
     for d in args.dirs:
         for path in plots.make_figures(d):
             print(path)

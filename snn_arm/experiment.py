@@ -201,7 +201,7 @@ def make_env(spec: Spec, seed):
 
 
 def make_learner(method: Method, env, seed):
-    network = net.Network(env.observation_spec(), env.action_spec())
+    network = net.Network.from_env(env)
     return learners_lib.make(method.learner, network, method.params, seed=seed)
 
 

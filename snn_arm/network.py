@@ -69,6 +69,19 @@ class Network:
         self._first_action_neuron = self.population_size * np.arange(self.n_populations)
         self.theta = np.zeros((self.n_state, self.n_action))
 
+    @classmethod
+    def from_env(cls, env) -> "Network":
+        """The network for a dm_env environment's observation and action specs."""
+        return cls(env.observation_spec(), env.action_spec())
+
+    def check_weights(self, weights: np.ndarray, where: str = "the weights") -> np.ndarray:
+        """``weights`` if shaped (state neurons, action neurons), else a ValueError naming both."""
+        expected = (self.n_state, self.n_action)
+        if np.shape(weights) != expected:
+            raise ValueError(f"{where} have shape {np.shape(weights)}, but this task's network (state x action "
+                             f"neurons) needs {expected}; were they trained on another task?")
+        return weights
+
     def state(self, observation) -> np.ndarray:
         """Indices of the active state neurons (one per population) for an observation."""
         active = [firsts + (np.asarray(observation[key]).reshape(-1) - low) for key, firsts, low in self._state_entries]

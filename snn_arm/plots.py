@@ -247,11 +247,8 @@ def _draw_target(ax, xy, size=12) -> None:
 
 
 def _greedy(spec: experiment.Spec, run: dict, env):
-    network = net.Network(env.observation_spec(), env.action_spec())
-    weights = run["snapshots"][-1]
-    if weights.shape != (network.n_state, network.n_action):
-        raise ValueError(f"weights of shape {weights.shape} do not fit the task's network "
-                         f"({network.n_state} state x {network.n_action} action neurons)")
+    network = net.Network.from_env(env)
+    weights = network.check_weights(run["snapshots"][-1])
     return network.policy(weights, np.random.default_rng(POSE_SEED))
 
 

@@ -382,11 +382,7 @@ def load_weights(path, network) -> np.ndarray:
         if "snapshots" not in run.files:
             raise ValueError(f"{path} has no 'snapshots' array; expected a run .npz written by snn-arm run")
         weights = run["snapshots"][-1]
-    expected = (network.n_state, network.n_action)
-    if weights.shape != expected:
-        raise ValueError(f"the weights in {path} have shape {weights.shape}, but this task's network "
-                         f"(state x action neurons) needs {expected}; were they trained on another task?")
-    return weights
+    return network.check_weights(weights, f"the weights in {path}")
 
 
 def run(args) -> int:
@@ -416,7 +412,7 @@ def _render(args) -> int:
     if args.weights is None:
         policy, what = random_policy(env.action_spec(), rng), "random bits"
     else:
-        network = net.Network(env.observation_spec(), env.action_spec())
+        network = net.Network.from_env(env)
         weights = load_weights(args.weights, network)
         if args.greedy:
             policy, what = network.policy(weights, rng), "greedy"

@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from snn_arm import experiment
+from snn_arm import network as net
 
 QUICK = {"runs": 3, "episode_scale": 0.25}  # a first look: minutes on 2 cores, not the thesis's settings
 
@@ -117,7 +118,7 @@ def greedy_by_pattern(out, spec: experiment.Spec, method: experiment.Method, epi
     rows = []
     for r, run in enumerate(experiment.load_runs(pathlib.Path(out) / spec.name, method, spec.runs)):
         env = experiment.make_env(spec, seed=10_000 + r)
-        network = experiment.make_learner(method, env, 0).network
+        network = net.Network.from_env(env)
         act = network.policy(run["snapshots"][-1], np.random.default_rng(r))
         by_pattern = [[] for _ in range(4)]
         for _ in range(episodes):

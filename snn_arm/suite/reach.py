@@ -132,7 +132,7 @@ class Reach(base.Task):
         return {"state": state, **common.extra_observations(physics)}
 
     def get_reward(self, physics):
-        return float(-np.linalg.norm(physics.end_effector_position() - self._target))
+        return -self.distance_to_target(physics)
 
     def get_termination(self, physics):
         return 0.0  # one decision per episode
