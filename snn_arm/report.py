@@ -38,7 +38,8 @@ CLAIM_RULES = f"""\
   epsilon-greedy variant.
 - *Claim 3*: on reach/binary, every Hebbian method's final distance is at most {KEEPS_TOLERANCE} above its
   reach/constant value, and CMA-ES's is more than {KEEPS_TOLERANCE} above.
-- *Claim 4*: complex_constant, complex_bit and complex_or each reach a sampled hit rate of at least
+- *Claim 4* (**Decision**: "hits one target" is read per target, over both of its bit patterns):
+  complex_constant, complex_bit and complex_or each reach a sampled hit rate of at least
   {LEARNED:.0%} over the last 5 %; complex_xor does not; and the final greedy policy of every XOR run hits
   one target (mean distance < 0.5 over that target's two bit patterns) and gets within {NEARLY} of the other.
 - *Claim 5*: on navigate, the mean final BFS distance over the last 5 % of episodes is at most
@@ -241,7 +242,8 @@ def write_report(out, specs, label: str, reproduce_seconds: float | None = None)
     lines = ["# Reproduction of the thesis's chapter 5 on MuJoCo physics", "", f"> {label}", ""]
     run_seconds = sum(json.loads((out / s.name / "results.json").read_text())["wall_time"]
                       for s in specs if (out / s.name / "results.json").exists())
-    lines += [f"Wall time of the runs: {run_seconds / 60:.1f} min (every spec, all invocations, "
+    lines += [f"Wall time of the runs: {run_seconds / 60:.1f} min (every spec, summed over the invocations that "
+              "completed, "
               f"{os.cpu_count()} cores)" + ("" if reproduce_seconds is None else
                                            f"; this invocation, figures included: {reproduce_seconds / 60:.1f} min"),
               ""]

@@ -21,7 +21,8 @@ def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
     """Returns the environment of a (domain, task) pair of ``ALL_TASKS``.
 
     ``task_kwargs`` go to the task's factory (``random`` seeds the task's state sampling;
-    ``n_links``, ``link_length``, and for navigate ``grid``, ``collision``, ``max_steps``);
+    ``n_links``, ``link_length``; for the complex reach tasks ``n_state_bits``; for navigate
+    ``grid``, ``collision``, ``max_steps``);
     ``environment_kwargs`` go to ``control.Environment`` (``time_limit``, ``n_sub_steps``,
     ``flat_observation``).
     """
