@@ -398,12 +398,23 @@ def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, 
     return summarise(spec, out, time.perf_counter() - started)
 
 
-def load_runs(out, method: Method, runs: int) -> list[dict]:
-    """The .npz files of one method's runs, as dicts of arrays."""
+def load_runs(out, spec: Spec, method: Method) -> list[dict]:
+    """The .npz files of one method's runs, as dicts of arrays; a missing or unreadable
+    file is named in the error."""
+    out = pathlib.Path(out)
     result = []
-    for r in range(runs):
-        with np.load(run_path(pathlib.Path(out), method, r)) as z:
-            result.append({k: z[k] for k in z.files})
+    for r in range(spec.runs):
+        path = run_path(out, method, r)
+        if not path.exists():
+            raise FileNotFoundError(
+                f"{path.relative_to(out).as_posix()} missing: the run is unfinished; resume it with `snn-arm run "
+                f"tasks/{spec.name}.toml --out {out} --runs {spec.runs} --episodes {spec.episodes} "
+                f"--seed {spec.seed} --resume`")
+        try:
+            with np.load(path) as z:
+                result.append({k: z[k] for k in z.files})
+        except (OSError, ValueError, EOFError) as error:
+            raise ValueError(f"{path} is not a readable run file ({error})") from None
     return result
 
 
@@ -416,7 +427,7 @@ def summarise(spec: Spec, out, elapsed: float | None = None) -> dict:
     tail = max(1, math.ceil(0.05 * spec.episodes))
     methods = {}
     for method in spec.methods:
-        runs = load_runs(out, method, spec.runs)
+        runs = load_runs(out, spec, method)
         final = np.stack([r["final_distance"] for r in runs])
         last5 = final[:, -tail:].mean(axis=1)
         first_hits = []

@@ -64,19 +64,12 @@ def load_results(results_dir) -> tuple[experiment.Spec, dict[str, list[dict]]]:
         raise ValueError(f"{spec_file} is not a spec written by `snn-arm run`: {error}") from None
     runs = {}
     for method in spec.methods:
-        runs[method.slug] = []
-        for r in range(spec.runs):
-            path = experiment.run_path(out, method, r)
-            rel = path.relative_to(out).as_posix()
-            if not path.exists():
-                raise FileNotFoundError(
-                    f"{rel} missing: the run is unfinished; resume it with `snn-arm run tasks/{spec.name}.toml "
-                    f"--out {out} --runs {spec.runs} --episodes {spec.episodes} --seed {spec.seed} --resume`")
-            with np.load(path) as z:
-                missing = [k for k in _RUN_KEYS if k not in z.files]
-                if missing:
-                    raise ValueError(f"{rel} lacks {', '.join(missing)}: not written by this snn-arm's runner")
-                runs[method.slug].append({k: z[k] for k in z.files})
+        runs[method.slug] = experiment.load_runs(out, spec, method)
+        for r, run in enumerate(runs[method.slug]):
+            missing = [k for k in _RUN_KEYS if k not in run]
+            if missing:
+                raise ValueError(f"{experiment.run_path(out, method, r)} lacks {', '.join(missing)}: "
+                                 "not written by this snn-arm's runner")
     return spec, runs
 
 

@@ -117,7 +117,7 @@ def greedy_by_pattern(out, spec: experiment.Spec, method: experiment.Method, epi
     the first two state bits (00, 01, 10, 11), over ``episodes`` states drawn with a fixed
     evaluation seed: shape (runs, 4)."""
     rows = []
-    for r, run in enumerate(experiment.load_runs(pathlib.Path(out) / spec.name, method, spec.runs)):
+    for r, run in enumerate(experiment.load_runs(pathlib.Path(out) / spec.name, spec, method)):
         env = experiment.make_env(spec, seed=10_000 + r)
         network = net.Network.from_env(env)
         act = network.policy(run["snapshots"][-1], np.random.default_rng(r))
@@ -217,7 +217,7 @@ def claims(out, specs) -> list[tuple[str, str, str]]:
            "some episodes hit the target in every run."
     if not need("fig5_12_navigate"):
         spec = by_name["fig5_12_navigate"]
-        runs = experiment.load_runs(pathlib.Path(out) / spec.name, spec.methods[0], spec.runs)
+        runs = experiment.load_runs(pathlib.Path(out) / spec.name, spec, spec.methods[0])
         tail = max(1, math.ceil(0.05 * spec.episodes))
         first = np.mean([r["final_distance"][:tail].mean() for r in runs])
         last = np.mean([r["final_distance"][-tail:].mean() for r in runs])

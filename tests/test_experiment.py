@@ -25,7 +25,7 @@ def run(tmp_path, data, name="tiny", **kwargs):
 def arrays(out, spec):
     result = {}
     for m in spec.methods:
-        for r, z in enumerate(experiment.load_runs(out, m, spec.runs)):
+        for r, z in enumerate(experiment.load_runs(out, spec, m)):
             for k, v in z.items():
                 if k != "wall_time":
                     result[(m.name, r, k)] = v
