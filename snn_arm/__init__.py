@@ -12,3 +12,10 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 __version__ = "0.1.0"
+
+
+def single_thread_blas() -> None:
+    """One BLAS thread (unless the user chose): the matrices are small, and parallel runs
+    already fill the cores. Takes effect in numpy loaded after it, e.g. in child processes."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")

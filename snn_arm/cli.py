@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import pathlib
 import sys
 
-# Small matrices only: one BLAS thread is fastest, and parallel runs already fill the
-# cores. Set before numpy loads (the subcommands import it lazily).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import snn_arm
+
+snn_arm.single_thread_blas()  # before numpy loads: the subcommands import it lazily
 
 
 def positive(kind):

@@ -36,6 +36,7 @@ import zlib
 
 import numpy as np
 
+import snn_arm
 from snn_arm import learners as learners_lib
 from snn_arm import network as net
 from snn_arm import suite
@@ -377,10 +378,8 @@ def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, 
             for k, r in jobs:
                 run_job(spec, k, r, out, bar.update)
         else:
-            # One BLAS thread per worker: the workers already fill the cores, and threaded
-            # eigendecompositions (CMA-ES) would fight over them. Children inherit this.
-            for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-                os.environ.setdefault(var, "1")
+            # Threaded eigendecompositions (CMA-ES) in every worker would fight over the cores.
+            snn_arm.single_thread_blas()
             # spawn, not fork: workers start clean of the parent's MuJoCo/GL state.
             ctx = multiprocessing.get_context("spawn")
             counter = ctx.Value("q", 0)

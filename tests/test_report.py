@@ -1,6 +1,7 @@
 import json
 import pathlib
 
+import numpy as np
 import pytest
 
 from snn_arm import experiment, report
@@ -110,3 +111,24 @@ def test_claim_2_verdict_follows_the_numbers(tmp_path):
         "VF global epsilon-greedy": ("vf_global", {"epsilon": 0.03}, 0.3)})
     rows = report.claims(tmp_path, _specs("fig5_3_epsilon_greedy"))
     assert rows[0][1] == "**does not hold**" and "vf_global: softmax 0.400 vs epsilon-greedy 0.300" in rows[0][2]
+
+
+def _navigate_runs(final, walls, hits):
+    """Fake run dicts: per run, per-episode final distances, wall hits and target hits."""
+    return [{"final_distance": np.array(f, float), "wall_hit": np.array(w, bool), "hit": np.array(h, bool)}
+            for f, w, h in zip(final, walls, hits)]
+
+
+@pytest.mark.parametrize("last, wall, hit_every_run, holds", [
+    (0.0, False, True, True), (3.0, False, True, False), (0.0, True, True, False), (0.0, False, False, False)])
+def test_claim_5_verdict_follows_the_numbers(tmp_path, monkeypatch, last, wall, hit_every_run, holds):
+    spec = _specs("fig5_12_navigate")[0]
+    (tmp_path / spec.name).mkdir()
+    (tmp_path / spec.name / "results.json").write_text("{}")
+    episodes = spec.episodes
+    final = [[8.0] * 50 + [last] * (episodes - 50)] * spec.runs
+    walls = [[False] * (episodes - 50) + [wall] * 50] * spec.runs
+    hits = [[False] * (episodes - 1) + [hit_every_run or r > 0] for r in range(spec.runs)]
+    monkeypatch.setattr(report.experiment, "load_runs", lambda out, s, m: _navigate_runs(final, walls, hits))
+    rows = report.claims(tmp_path, [spec])
+    assert rows[0][1] == ("**holds**" if holds else "**does not hold**")
