@@ -14,6 +14,7 @@ Output folder::
                                  greedy evaluations; weight snapshots; seeds; wall time
     runs/<method>/run_<r>.ckpt   a finished run's predecessor: state at an episode boundary
     results.json                 summary over runs (see ``summarise``)
+    wall_time.json               seconds spent by every invocation, interrupted ones included
 """
 
 from __future__ import annotations
@@ -394,7 +395,19 @@ def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, 
                 bar.update(counter.value - seen)
     finally:
         bar.close()
-    return summarise(spec, out, time.perf_counter() - started)
+        # Counted also when interrupted: a resumed run's wall time covers every invocation.
+        seconds = _wall_time(out) + time.perf_counter() - started
+        atomic_write(out / WALL_TIME_FILE, lambda f: f.write(json.dumps(seconds).encode()))
+    return summarise(spec, out)
+
+
+WALL_TIME_FILE = "wall_time.json"
+
+
+def _wall_time(out: pathlib.Path) -> float:
+    """Seconds spent so far by ``run_spec`` on this folder, over all its invocations."""
+    path = out / WALL_TIME_FILE
+    return float(json.loads(path.read_text())) if path.exists() else 0.0
 
 
 def load_runs(out, spec: Spec, method: Method) -> list[dict]:
@@ -417,12 +430,11 @@ def load_runs(out, spec: Spec, method: Method) -> list[dict]:
     return result
 
 
-def summarise(spec: Spec, out, elapsed: float | None = None) -> dict:
+def summarise(spec: Spec, out) -> dict:
     """Writes ``results.json``: per method, mean and std over runs of the final distance at
     every episode, the mean over the last 5 % of episodes, and when the greedy policy first
     hit the target in each run (an evaluation episode index, or null)."""
     out = pathlib.Path(out)
-    previous = json.loads((out / "results.json").read_text()) if (out / "results.json").exists() else {}
     tail = max(1, math.ceil(0.05 * spec.episodes))
     methods = {}
     for method in spec.methods:
@@ -447,7 +459,7 @@ def summarise(spec: Spec, out, elapsed: float | None = None) -> dict:
         }
     results = {
         "spec": spec.to_dict(), "versions": _versions(),
-        "wall_time": float(previous.get("wall_time", 0.0) + (elapsed or 0.0)),
+        "wall_time": _wall_time(out),
         "cpu_time_of_runs": float(sum(sum(m["wall_time_per_run"]) for m in methods.values())),
         "last5_episodes": tail, "methods": methods,
     }

@@ -242,8 +242,7 @@ def write_report(out, specs, label: str, reproduce_seconds: float | None = None)
     lines = ["# Reproduction of the thesis's chapter 5 on MuJoCo physics", "", f"> {label}", ""]
     run_seconds = sum(json.loads((out / s.name / "results.json").read_text())["wall_time"]
                       for s in specs if (out / s.name / "results.json").exists())
-    lines += [f"Wall time of the runs: {run_seconds / 60:.1f} min (every spec, summed over the invocations that "
-              "completed, "
+    lines += [f"Wall time of the runs: {run_seconds / 60:.1f} min (every spec, every invocation, "
               f"{os.cpu_count()} cores)" + ("" if reproduce_seconds is None else
                                            f"; this invocation, figures included: {reproduce_seconds / 60:.1f} min"),
               ""]

@@ -109,12 +109,15 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch):
     finished = experiment.run_path(out, spec.methods[0], 0)
     assert finished.exists() and list(out.rglob("*.ckpt")), "one run done, one checkpointed"
     assert not list(out.rglob("*.tmp"))
+    interrupted_seconds = json.loads((out / "wall_time.json").read_text())
+    assert interrupted_seconds > 0  # the interrupted invocation's time is kept
     stamp = finished.stat().st_mtime_ns
     monkeypatch.setattr(experiment, "play_episode", real)
     with pytest.raises(ValueError, match="pass --resume"):
         run(out, tiny(), workers=1)
     run(out, tiny(), workers=1, resume=True)
     assert finished.stat().st_mtime_ns == stamp  # finished runs are not recomputed
+    assert json.loads((out / "results.json").read_text())["wall_time"] > interrupted_seconds
     got = arrays(out, spec)
     for key in expected:
         assert np.array_equal(expected[key], got[key]), key
