@@ -272,7 +272,9 @@ def write_report(out, specs, label: str, reproduce_seconds: float | None = None)
                 f"| {m['last5_hit_rate_mean']:.1%} | {m['last5_wall_hit_rate_mean']:.1%} "
                 f"| {_fmt_hits(m['first_greedy_hit_episode'])} | {np.mean(m['wall_time_per_run']):.1f} s |")
         lines.append("")
-        for png in sorted(folder.glob("figures/*.png")) + sorted(folder.glob("*.png")):
+        # The learning curves first: they are what the table summarises.
+        pngs = sorted(folder.glob("figures/*.png"), key=lambda p: (p.stem != "learning_curves", p.stem))
+        for png in pngs:
             lines.append(f"![{png.stem}]({png.relative_to(out).as_posix()})")
         lines.append("")
     if (out / "fig5_8_complex.png").exists():
