@@ -73,11 +73,15 @@ def test_frame_shows_arm_target_and_trail_where_the_camera_projects_them():
     assert r > 200 and 100 < g < 200 and b < 60
 
 
-def test_mp4_holds_every_frame_at_the_size_asked(tmp_path):
+def _two_random_reach_episodes(path, size, fps):
     env = suite.load("reach", "constant", task_kwargs={"random": 0})
+    policy = render.random_policy(env.action_spec(), np.random.default_rng(0))
+    return env, render.render_episodes(env, policy, 2, path, size=size, fps=fps)
+
+
+def test_mp4_holds_every_frame_at_the_size_asked(tmp_path):
     path = tmp_path / "reach.mp4"
-    result = render.render_episodes(env, render.random_policy(env.action_spec(), np.random.default_rng(0)),
-                                    2, path, size=(64, 48), fps=30)
+    _, result = _two_random_reach_episodes(path, size=(64, 48), fps=30)
     # Per episode: the start, 0.2 s of settling at 30 fps = 6 frames, and 0.5 s of hold = 15.
     assert result["frames"] == 2 * (1 + 6 + 15)
     assert result["rendered"] == 2 * (1 + 6 + 1)
@@ -88,10 +92,8 @@ def test_mp4_holds_every_frame_at_the_size_asked(tmp_path):
 
 
 def test_gif_plays_as_long_as_its_frames_and_has_a_caption(tmp_path):
-    env = suite.load("reach", "constant", task_kwargs={"random": 0})
     path = tmp_path / "reach.gif"
-    result = render.render_episodes(env, render.random_policy(env.action_spec(), np.random.default_rng(0)),
-                                    2, path, size=(96, 80), fps=20)
+    env, result = _two_random_reach_episodes(path, size=(96, 80), fps=20)
     # 20 fps: 4 frames of settling, 10 of hold. Pillow merges identical frames into
     # longer ones, so the file's total delay, not its frame count, is what must match.
     assert result["frames"] == 2 * (1 + 4 + 10)
