@@ -85,7 +85,8 @@ def reproduce(out, tasks_dir="tasks", quick=False, runs=None, episode_scale=None
     if quick:
         runs = QUICK["runs"] if runs is None else runs
         episode_scale = QUICK["episode_scale"] if episode_scale is None else episode_scale
-    specs = [scaled(experiment.load_spec(p), runs, episode_scale) for p in find_specs(tasks_dir)]
+    thesis = [experiment.load_spec(p) for p in find_specs(tasks_dir)]
+    specs = [scaled(spec, runs, episode_scale) for spec in thesis]
     started = time.perf_counter()
     for spec in specs:
         experiment.run_spec(spec, out / spec.name, workers=workers, resume=resume, progress_bar=progress_bar)
@@ -96,7 +97,6 @@ def reproduce(out, tasks_dir="tasks", quick=False, runs=None, episode_scale=None
         plots.learning_curves_figure(complex_dirs, out / "fig5_8_complex.png",
                                      labels=[d.name.split("complex_")[-1] for d in complex_dirs],
                                      title="reach/complex_*: VF global (softmax), the four target rules (fig 5.8)")
-    thesis = [experiment.load_spec(p) for p in find_specs(tasks_dir)]
     if all((s.runs, s.episodes) == (t.runs, t.episodes) for s, t in zip(specs, thesis)):
         label = "Full run with the thesis's settings (SPEC.md §6)"
     else:
@@ -153,13 +153,13 @@ def claims(out, specs) -> list[tuple[str, str, str]]:
     have = {s.name for s in specs if (pathlib.Path(out) / s.name / "results.json").exists()}
     rows = []
 
-    def need(*names):
-        missing = [n for n in names if n not in have]
-        return missing
+    def missing(*names):
+        """True when some of the named experiments have no results (the claim is skipped)."""
+        return not have.issuperset(names)
 
     text = "On reach/constant, VF global beats all others and hits the target constantly; VF local is second; " \
            "CMA-ES and REINFORCE stall at a local optimum, about equally."
-    if not need("fig5_2_constant"):
+    if not missing("fig5_2_constant"):
         res = _results(out, by_name["fig5_2_constant"])
         d = {lr: _last5(res, _by_learner(res, lr)) for lr in ("vf_global", "vf_local", "cma_es", "reinforce")}
         hit = res["methods"][_by_learner(res, "vf_global")]["last5_hit_rate_mean"]
@@ -173,7 +173,7 @@ def claims(out, specs) -> list[tuple[str, str, str]]:
         rows.append((text, _verdict(all(parts)), evidence))
 
     text = "Softmax beats epsilon-greedy for both VF methods."
-    if not need("fig5_3_epsilon_greedy"):
+    if not missing("fig5_3_epsilon_greedy"):
         res = _results(out, by_name["fig5_3_epsilon_greedy"])
         pairs = {lr: (_last5(res, _by_learner(res, lr)), _last5(res, _by_learner(res, lr, "epsilon_greedy")))
                  for lr in ("vf_local", "vf_global")}
@@ -181,7 +181,7 @@ def claims(out, specs) -> list[tuple[str, str, str]]:
         rows.append((text, _verdict(all(s < e for s, e in pairs.values())), evidence))
 
     text = "On reach/binary every Hebbian method keeps its performance; CMA-ES gets worse."
-    if not need("fig5_2_constant", "fig5_2_binary"):
+    if not missing("fig5_2_constant", "fig5_2_binary"):
         const, binary = _results(out, by_name["fig5_2_constant"]), _results(out, by_name["fig5_2_binary"])
         change = {lr: _last5(binary, _by_learner(binary, lr)) - _last5(const, _by_learner(const, lr))
                   for lr in ("reinforce", "vf_local", "vf_global", "cma_es")}
@@ -194,7 +194,7 @@ def claims(out, specs) -> list[tuple[str, str, str]]:
     text = "With complex states, constant/bit/OR targets are learned; XOR is not: the best the two-layer " \
            "network finds hits one target and nearly the other."
     names = ["fig5_4_complex_constant", "fig5_5_complex_bit", "fig5_6_complex_or", "fig5_7_complex_xor"]
-    if not need(*names):
+    if not missing(*names):
         hits = {}
         for n in names:
             res = _results(out, by_name[n])
@@ -215,7 +215,7 @@ def claims(out, specs) -> list[tuple[str, str, str]]:
 
     text = "On navigate, the final distance shrinks towards 0 over 1000 episodes without hitting walls, and " \
            "some episodes hit the target in every run."
-    if not need("fig5_12_navigate"):
+    if not missing("fig5_12_navigate"):
         spec = by_name["fig5_12_navigate"]
         runs = experiment.load_runs(pathlib.Path(out) / spec.name, spec, spec.methods[0])
         tail = max(1, math.ceil(0.05 * spec.episodes))
