@@ -220,7 +220,7 @@ def play_episode(env, act, observe=None, first=None) -> dict:
             observe(step.reward, step.last())
     task = env.task
     return {"return": total, "final_distance": task.distance_to_target(env.physics),
-            "hit": task.target_hit(env.physics), "steps": steps, "wall_hit": bool(getattr(task, "hit_wall", False))}
+            "hit": task.target_hit(env.physics), "steps": steps, "wall_hit": bool(task.hit_wall)}
 
 
 # --- one run -------------------------------------------------------------------------
@@ -430,12 +430,17 @@ def load_runs(out, spec: Spec, method: Method) -> list[dict]:
     return result
 
 
+def last5_episodes(spec: Spec) -> int:
+    """How many final episodes the "last 5 %" figures average over (at least one)."""
+    return max(1, math.ceil(0.05 * spec.episodes))
+
+
 def summarise(spec: Spec, out) -> dict:
     """Writes ``results.json``: per method, mean and std over runs of the final distance at
     every episode, the mean over the last 5 % of episodes, and when the greedy policy first
     hit the target in each run (an evaluation episode index, or null)."""
     out = pathlib.Path(out)
-    tail = max(1, math.ceil(0.05 * spec.episodes))
+    tail = last5_episodes(spec)
     methods = {}
     for method in spec.methods:
         runs = load_runs(out, spec, method)

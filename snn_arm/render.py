@@ -295,7 +295,7 @@ def render_episodes(env, policy, episodes: int, path, size=DEFAULT_SIZE, fps: fl
         lines = [f"{title}  episode {shown['episode']}/{episodes}".strip(),
                  f"step {shown['step']}  reward {reward}  return {shown['total']:+.2f}"]
         if final:
-            outcome = "wall" if getattr(task, "hit_wall", False) else (
+            outcome = "wall" if task.hit_wall else (
                 "target hit" if task.target_hit(physics) else f"distance {task.distance_to_target(physics):.2f}")
             lines.append(outcome)
         return lines
@@ -333,7 +333,7 @@ def render_episodes(env, policy, episodes: int, path, size=DEFAULT_SIZE, fps: fl
                     capture(final=True)
                 outcomes.append({"return": shown["total"], "steps": shown["step"],
                                  "hit": bool(task.target_hit(physics)),
-                                 "wall_hit": bool(getattr(task, "hit_wall", False))})
+                                 "wall_hit": bool(task.hit_wall)})
     seconds = time.perf_counter() - started
     return {"path": str(path), "frames": counts["frames"], "rendered": counts["rendered"], "seconds": seconds,
             "fps_rendered": counts["rendered"] / seconds, "episodes": outcomes}

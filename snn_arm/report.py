@@ -218,7 +218,7 @@ def claims(out, specs) -> list[tuple[str, str, str]]:
     if not missing("fig5_12_navigate"):
         spec = by_name["fig5_12_navigate"]
         runs = experiment.load_runs(pathlib.Path(out) / spec.name, spec, spec.methods[0])
-        tail = max(1, math.ceil(0.05 * spec.episodes))
+        tail = experiment.last5_episodes(spec)
         first = np.mean([r["final_distance"][:tail].mean() for r in runs])
         last = np.mean([r["final_distance"][-tail:].mean() for r in runs])
         walls = np.mean([r["wall_hit"][-tail:].mean() for r in runs])

@@ -95,6 +95,7 @@ class Reach(base.Task):
         self._link_length = link_length
         self._state = None
         self._target = None
+        self.hit_wall = False  # no walls here; the same attribute as navigate's
 
     def target_of(self, state) -> np.ndarray:
         """The (x, y) target a state asks for."""
