@@ -60,17 +60,18 @@ def _export_models(args) -> int:
 
 
 def _run(args) -> int:
-    from snn_arm import runner
+    from snn_arm import runner, suite
     from snn_arm import spec as spec_lib
 
     spec = spec_lib.load_spec(args.spec, runs=args.runs, episodes=args.episodes, seed=args.seed)
     out = pathlib.Path(args.out or pathlib.Path("results") / spec.name)
     with runner.interrupt_message(out):
         results = runner.run_spec(spec, out, workers=args.workers, resume=args.resume, batched=args.batched)
+    score = suite.score(spec.domain)
     print(f"{spec.name}: {spec.runs} runs x {spec.episodes} episodes per method, "
-          f"final distance over the last {results['last5_episodes']} episodes (mean +- std over runs):")
+          f"{score.replace('_', ' ')} over the last {results['last5_episodes']} episodes (mean +- std over runs):")
     for name, m in results["methods"].items():
-        print(f"  {name:28s} {m['last5_final_distance_mean']:8.3f} +- {m['last5_final_distance_std']:.3f}")
+        print(f"  {name:28s} {m[f'last5_{score}_mean']:8.3f} +- {m[f'last5_{score}_std']:.3f}")
     print(f"results: {out / 'results.json'}")
     return 0
 

@@ -203,10 +203,10 @@ def _task_title(task) -> str:
 
 def table_lines(section: list[dict]) -> list[str]:
     metric = section[0]["metric"]
-    lines = [f"| method | setting | hyperparameters | runs (seed) | {metric.replace('_', ' ')} [95 % CI] | "
+    lines = [f"| method | setting | hyperparameters | runs x episodes (seed) | {metric.replace('_', ' ')} [95 % CI] | "
              "success [95 % CI] | median first greedy hit | sweep |", "|---|---|---|---|---|---|---|---|"]
     for r in section:
-        head = f"| {r['method']} | {_role_text(r)} | {r['params']} | {r['runs']} ({r['seed']}) |"
+        head = f"| {r['method']} | {_role_text(r)} | {r['params']} | {r['runs']} x {r['episodes']} ({r['seed']}) |"
         if r["status"] != "done":
             lines.append(f"{head} diverged in {r['diverged']} of {r['runs']} runs | - | - | {r['sweep']} |")
             continue

@@ -100,15 +100,27 @@ def bench(root: pathlib.Path) -> str:
 
 
 def leaderboard(root: pathlib.Path) -> str:
-    """Per task of the committed leaderboard (renders/leaderboard.md), its rankings before and after tuning."""
-    lines, task = [], None
+    """The sweeps behind the committed leaderboard (renders/leaderboard.md) with their budgets, and per
+    task its rankings before and after tuning (a task with one method: its best against its spec setting)."""
+    summaries = [_json(root, p) for p in sorted((root / "renders/sweeps").glob("*/sweep.json"))]
+    lines = ["- Sweeps run: " + ", ".join(
+        f"`{d['sweep']['name']}` ({d['sweep']['spec']['runs']} runs x {d['sweep']['spec']['episodes']} episodes "
+        "per configuration)" for d in summaries if d["status"] == "finished")]
+    tasks: dict = {}
+    task = None
     for line in (root / "renders/leaderboard.md").read_text().splitlines():
         if line.startswith("## "):
             task = line[3:]
-        elif task and line.startswith(("- Ranking", "- ... with every", "- The order")):
-            lines.append(f"- {task}: {line[2:]}")
+        elif task and line.startswith("- "):
+            tasks.setdefault(task, []).append(line[2:])
         elif line.startswith("Not run yet:"):
-            lines.append(f"- {line}")
+            tasks["Not run yet"] = [line]
+    for task, found in tasks.items():
+        if task == "Not run yet":
+            lines.append(f"- {found[0]}")
+            continue
+        ranked = [t for t in found if t.startswith(("Ranking", "... with every", "The order"))]
+        lines += [f"- {task}: {t}" for t in (ranked or [t for t in found if ", best minus spec setting" in t])]
     return "\n".join(lines)
 
 

@@ -158,3 +158,21 @@ def test_render_plays_a_trained_network_on_the_bins_it_was_trained_on(tmp_path, 
     assert args.func(args) == 0 and video.exists()
     out = capsys.readouterr().out
     assert "policy " + str(weights) + " (beta 1)" in out and "250 steps" in out  # 1000 control steps / repeat 4
+
+
+def test_a_run_on_a_control_task_is_summarised_and_swept_by_its_return(tmp_path, capsys):
+    from snn_arm import cli, sweep
+
+    spec_file = tmp_path / "tiny.toml"
+    spec_file.write_text('domain = "cartpole"\ntask = "balance"\nruns = 2\nepisodes = 2\n[task_kwargs]\nrepeat = 8\n'
+                         '[[methods]]\nname = "AC"\nlearner = "actor_critic"\ngamma = 0.9\n')
+    out = tmp_path / "tiny"
+    assert cli.main(["run", str(spec_file), "--out", str(out), "--workers", "1"]) == 0
+    printed = capsys.readouterr().out
+    # The last episode's return of each run (2 episodes: the last 5 % is one), read back from the run files.
+    returns = [float(np.load(out / "runs" / "ac" / f"run_{r}.npz")["return"][-1]) for r in range(2)]
+    assert "return over the last 1 episodes" in printed
+    line = next(line.split() for line in printed.splitlines() if line.split()[:1] == ["AC"])
+    assert line[1:] == [f"{np.mean(returns):.3f}", "+-", f"{np.std(returns):.3f}"] and np.mean(returns) > 100
+    (tmp_path / "s.toml").write_text('spec = "tiny.toml"\n[grid]\n"AC.alpha" = [0.01, 0.02]\n')
+    assert sweep.load_sweep(tmp_path / "s.toml").metric == "return"

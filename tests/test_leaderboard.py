@@ -81,8 +81,8 @@ def test_the_ranking_is_compared_before_and_after_tuning_run_by_run(tmp_path):
     assert "- The order does not survive tuning." in text
     assert "- B minus A (tuned), run by run: -0.500 [-0.500, -0.500] - separated: the interval excludes 0" in text
     assert "- B, best minus spec setting, run by run: -1.500 [-2.000, -1.000] - separated" in text
-    assert "| A | spec = best of 3 (confirmed on fresh seeds) | alpha 0.02 | 3 (1) | 1.000 [" in text
-    assert "| B | best of 3 (confirmed on fresh seeds) | alpha 0.1 | 3 (1) | 0.500 [" in text
+    assert "| A | spec = best of 3 (confirmed on fresh seeds) | alpha 0.02 | 3 x 100 (1) | 1.000 [" in text
+    assert "| B | best of 3 (confirmed on fresh seeds) | alpha 0.1 | 3 x 100 (1) | 0.500 [" in text
     assert "| never (0/3 runs) | s |" in text
     assert "Not run yet: `later`" in text
     assert (tmp_path / "out" / "lb.png").exists()
@@ -99,7 +99,7 @@ def test_rows_on_other_seeds_are_not_paired_and_a_diverged_row_says_so(tmp_path)
     text = page(tmp_path, [summary("s", configurations, methods)])
     assert "- The order survives tuning." in text
     assert "- A minus B (tuned): not on the same seeds, no paired comparison" in text
-    assert "| C | spec | alpha 0.02 | 3 (1) | diverged in 2 of 3 runs | - | - | s |" in text
+    assert "| C | spec | alpha 0.02 | 3 x 100 (1) | diverged in 2 of 3 runs | - | - | s |" in text
 
 
 def test_no_finished_sweep_says_how_to_make_one(tmp_path):

@@ -19,3 +19,21 @@ def test_the_readme_s_tables_are_generated_from_the_committed_files():
 def test_an_unknown_block_is_an_error():
     with pytest.raises(ValueError, match="README block 'nope' has no generator"):
         readme.render("<!-- begin generated: nope -->\nx\n<!-- end generated: nope -->")
+
+
+def test_the_leaderboard_block_names_each_sweep_s_budget_and_a_one_method_task_s_tuning(tmp_path):
+    (tmp_path / "renders/sweeps/s5k").mkdir(parents=True)
+    (tmp_path / "renders/sweeps/s5k/sweep.json").write_text(
+        '{"status": "finished", "sweep": {"name": "s5k", "spec": {"runs": 30, "episodes": 5000}}}')
+    (tmp_path / "renders/leaderboard.md").write_text(
+        "# x\n\n## reach/constant\n\n| table |\n\n- A, best minus spec setting, run by run: -1\n"
+        "- Ranking by mean final distance: A 1 < B 2\n- ... with every tuned method at its best setting: A 1 < B 2\n"
+        "- The order survives tuning.\n- A minus B (tuned), run by run: -1\n\n"
+        "## navigate/default\n\n- A, best minus spec setting, run by run: -2\n\nNot run yet: `t`\n")
+    assert readme.leaderboard(tmp_path).splitlines() == [
+        "- Sweeps run: `s5k` (30 runs x 5000 episodes per configuration)",
+        "- reach/constant: Ranking by mean final distance: A 1 < B 2",
+        "- reach/constant: ... with every tuned method at its best setting: A 1 < B 2",
+        "- reach/constant: The order survives tuning.",
+        "- navigate/default: A, best minus spec setting, run by run: -2",
+        "- Not run yet: `t`"]

@@ -214,7 +214,7 @@ def test_the_summary_and_the_leaderboard_say_what_the_run_files_say(swept, tmp_p
         final = [z["final_distance"][-TAIL:].mean() for z in runs]
         hits = sum(z["eval_hit_rate"][-1] >= 1.0 and z["hit"][-TAIL:].mean() >= 0.9 for z in runs)
         line = rows[key]
-        assert f"| 2 (9) | {np.mean(final):.3f} [" in line
+        assert f"| 2 x 300 (9) | {np.mean(final):.3f} [" in line
         assert f"| {hits}/2 = {stats.fmt_ci(*stats.wilson_ci(hits, 2), percent=True)} |" in line
     # Made again from the same files: the same page.
     again = leaderboard.write(tmp_path / "sweeps", tmp_path / "res", tmp_path / "lb2" / "leaderboard.md").read_text()

@@ -20,6 +20,13 @@ _SUITES = {"reach": reach.SUITE, "navigate": navigate.SUITE, **control.SUITES}
 ALL_TASKS = tuple((domain, task) for domain, tasks in _SUITES.items() for task in tasks)
 
 
+def score(domain_name: str) -> str:
+    """What a run on the domain is judged by: dm_control's return (0 to 1000) on its suite's
+    tasks, whose ``distance_to_target`` is only 1 - the last reward; the final distance to the
+    target on the arm's."""
+    return "return" if domain_name in control.SUITES else "final_distance"
+
+
 def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
          environment_kwargs: dict | None = None) -> rl_control.Environment:
     """Returns the environment of a (domain, task) pair of ``ALL_TASKS``.

@@ -54,7 +54,7 @@ import tomllib
 
 import numpy as np
 
-from snn_arm import checks, files, results, runner
+from snn_arm import checks, files, results, runner, suite
 from snn_arm import learners as learners_lib
 from snn_arm import spec as spec_lib
 
@@ -168,7 +168,7 @@ def parse_sweep(data: dict, path) -> Sweep:
         if name not in names:
             raise SweepError(f"methods: no method {name!r} in {spec_path}; its methods: {', '.join(names)}")
     base = dataclasses.replace(base, methods=tuple(m for m in base.methods if m.name in selected))
-    metric = data.get("metric", "final_distance")
+    metric = data.get("metric", suite.score(base.domain))
     if metric not in METRICS:
         raise SweepError(f"metric: must be one of {', '.join(METRICS)}, got {metric!r}")
     limit = _number(data.get("max_configurations", MAX_CONFIGURATIONS), "max_configurations", low=1, integer=True)
