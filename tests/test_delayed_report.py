@@ -6,7 +6,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from snn_arm import report
+from snn_arm import report, results
 from snn_arm import spec as spec_lib
 from snn_arm.report import delayed
 
@@ -83,6 +83,13 @@ def test_the_part_renders_from_a_tiny_reproduction(tmp_path):
         assert f"**{spec.name}**" in text
         curve = "hit_curves.png" if spec.domain == "navigate" else "return_curves.png"
         assert (tmp_path / "out" / spec.name / "figures" / curve).exists()
+    # Its appendix table shows dm_control's return (the last 5 % of 4 episodes: the last one), read back from
+    # the run files, not the final distance (1 - the last reward) or hits, which it has not.
+    table = text[text.index("`beyond_pendulum`: 1 runs x 4 episodes"):].split("\n\n")[1].split("\n")
+    assert table[0] == "| method | hyperparameters | return | wall time per run |"
+    for m in spec_lib.load_spec(tasks / "beyond_pendulum.toml").methods:
+        last = float(np.load(results.run_path(tmp_path / "out" / "beyond_pendulum", m, 0))["return"][-1])
+        assert any(line.startswith(f"| {m.name} | ") and f"| {last:.1f} +- 0.0 |" in line for line in table[2:])
     # A spec of the part declared in tasks/ but not run is named in the part's label.
     (tasks / "beyond_cartpole.toml").write_text((ROOT / "tasks" / "beyond_cartpole.toml").read_text())
     report.write_report(tmp_path / "out", tasks_dir=tasks)

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from snn_arm import files, runner
+from snn_arm import files, runner, suite
 from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
 from snn_arm.report import beyond_xor, delayed, thesis
@@ -119,16 +119,24 @@ def experiment_section(out: pathlib.Path, spec: spec_lib.Spec) -> list[str]:
     folder = out / spec.name
     res = _results(folder)
     lines = [f"### Figure {spec.figure}: {spec.title}" if spec.figure else f"### {spec.title}", "",
-             f"`{spec.name}`: {spec.runs} runs x {spec.episodes} episodes, seed {spec.seed}.", "",
-             "| method | hyperparameters | final distance | sampled hit rate | wall-hit rate | "
-             "first greedy hit per run | wall time per run |",
-             "|---|---|---|---|---|---|---|"]
+             f"`{spec.name}`: {spec.runs} runs x {spec.episodes} episodes, seed {spec.seed}.", ""]
+    by_return = suite.score(spec.domain) == "return"  # dm_control's tasks: no target cell to hit, no walls
+    if by_return:
+        lines += ["| method | hyperparameters | return | wall time per run |", "|---|---|---|---|"]
+    else:
+        lines += ["| method | hyperparameters | final distance | sampled hit rate | wall-hit rate | "
+                  "first greedy hit per run | wall time per run |", "|---|---|---|---|---|---|---|"]
     for name, m in res["methods"].items():
         params = ", ".join(f"{k} {v}" for k, v in m["params"].items())
-        lines.append(
-            f"| {name} | {params} | {m['last5_final_distance_mean']:.3f} +- {m['last5_final_distance_std']:.3f} "
-            f"| {m['last5_hit_rate_mean']:.1%} | {m['last5_wall_hit_rate_mean']:.1%} "
-            f"| {_fmt_hits(m['first_greedy_hit_episode'])} | {np.mean(m['wall_time_per_run']):.1f} s |")
+        wall = f"{np.mean(m['wall_time_per_run']):.1f} s"
+        if by_return:
+            lines.append(f"| {name} | {params} | {m['last5_return_mean']:.1f} +- {m['last5_return_std']:.1f} "
+                         f"| {wall} |")
+        else:
+            lines.append(
+                f"| {name} | {params} | {m['last5_final_distance_mean']:.3f} +- {m['last5_final_distance_std']:.3f} "
+                f"| {m['last5_hit_rate_mean']:.1%} | {m['last5_wall_hit_rate_mean']:.1%} "
+                f"| {_fmt_hits(m['first_greedy_hit_episode'])} | {wall} |")
     lines.append("")
     # The learning curves first: they are what the table summarises.
     pngs = sorted(folder.glob("figures/*.png"), key=lambda p: (p.stem != "learning_curves", p.stem))
