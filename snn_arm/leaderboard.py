@@ -29,15 +29,15 @@ from snn_arm.sweep import METRICS, SUMMARY_FILE
 FIGURE_SUFFIX = ".png"
 
 
-def _natural(path: pathlib.Path):
-    # fig5_12 after fig5_7: numbers compared as numbers.
-    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path.stem)]
+def figure_order(name: str):
+    """Sort key of a sweep's name: fig5_12 after fig5_7 (numbers compared as numbers)."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
 
 
 def load(sweeps_dir, results_dir) -> tuple[list[dict], list[str]]:
     """The summaries of the sweeps in ``sweeps_dir`` that have results in ``results_dir/<sweep>``
     (in figure order), and the names of those that have none yet."""
-    paths = sorted(pathlib.Path(sweeps_dir).glob("*.toml"), key=_natural)
+    paths = sorted(pathlib.Path(sweeps_dir).glob("*.toml"), key=lambda p: figure_order(p.stem))
     if not paths:
         raise FileNotFoundError(f"no sweep files in {sweeps_dir}: run from the repository root or pass --sweeps")
     found, missing = [], []

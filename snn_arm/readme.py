@@ -16,6 +16,7 @@ import pathlib
 import re
 import sys
 
+from snn_arm import leaderboard as leaderboard_lib
 from snn_arm import stats
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -102,7 +103,9 @@ def bench(root: pathlib.Path) -> str:
 def leaderboard(root: pathlib.Path) -> str:
     """The sweeps behind the committed leaderboard (renders/leaderboard.md) with their budgets, and per
     task its rankings before and after tuning (a task with one method: its best against its spec setting)."""
-    summaries = [_json(root, p) for p in sorted((root / "renders/sweeps").glob("*/sweep.json"))]
+    found = sorted((root / "renders/sweeps").glob("*/sweep.json"),
+                   key=lambda p: leaderboard_lib.figure_order(p.parent.name))
+    summaries = [_json(root, p) for p in found]
     lines = ["- Sweeps run: " + ", ".join(
         f"`{d['sweep']['name']}` ({d['sweep']['spec']['runs']} runs x {d['sweep']['spec']['episodes']} episodes "
         "per configuration)" for d in summaries if d["status"] == "finished")]
