@@ -118,12 +118,12 @@ def leaderboard(root: pathlib.Path) -> str:
             tasks.setdefault(task, []).append(line[2:])
         elif line.startswith("Not run yet:"):
             tasks["Not run yet"] = [line]
-    for task, found in tasks.items():
+    for task, entries in tasks.items():
         if task == "Not run yet":
-            lines.append(f"- {found[0]}")
+            lines.append(f"- {entries[0]}")
             continue
-        ranked = [t for t in found if t.startswith(("Ranking", "... with every", "The order"))]
-        lines += [f"- {task}: {t}" for t in (ranked or [t for t in found if ", best minus spec setting" in t])]
+        ranked = [t for t in entries if t.startswith(("Ranking", "... with every", "The order"))]
+        lines += [f"- {task}: {t}" for t in (ranked or [t for t in entries if ", best minus spec setting" in t])]
     return "\n".join(lines)
 
 
