@@ -35,7 +35,7 @@ import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import patches  # noqa: E402
 
-from snn_arm import files  # noqa: E402
+from snn_arm import files, suite  # noqa: E402
 from snn_arm import network as net  # noqa: E402
 from snn_arm import results as results_lib  # noqa: E402
 from snn_arm import spec as spec_lib  # noqa: E402
@@ -103,22 +103,28 @@ def learning_curves_figure(result_dirs, path, labels=None, title=None) -> pathli
     """Draws the learning curves of one or several results folders into one figure.
 
     One line per method of every folder: the mean over runs of the negative final distance
-    per episode, with a band of +-1 std over runs; each folder is smoothed with its own
-    window (episodes / SMOOTHING). ``labels`` (one per folder) name the folders' lines; a folder
-    of several methods adds the method's name. Used for thesis figure 5.8 with the four
-    complex_* folders.
+    per episode (dm_control's tasks: the episode's return), with a band of +-1 std over runs;
+    each folder is smoothed with its own window (episodes / SMOOTHING). ``labels`` (one per
+    folder) name the folders' lines; a folder of several methods adds the method's name. Used
+    for thesis figure 5.8 with the four complex_* folders.
     """
     result_dirs = [pathlib.Path(d) for d in result_dirs]
     if labels is not None and len(labels) != len(result_dirs):
         raise ValueError(f"{len(labels)} labels for {len(result_dirs)} result folders")
     loaded = [load_results(d) for d in result_dirs]
+    scores = {suite.score(spec.domain) for spec, _ in loaded}
+    if len(scores) > 1:
+        raise ValueError("dm_control tasks' returns and the arm's distances cannot share a figure's axis")
+    by_return = scores == {"return"}
     windows = {smoothing_window(spec.episodes) for spec, _ in loaded}
     fig, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
     for k, (spec, runs) in enumerate(loaded):
         window = smoothing_window(spec.episodes)
         for method in spec.methods:
-            final = np.stack([r["final_distance"] for r in runs[method.slug]])
-            episode, mean, std = smoothed_curves(final, window)
+            if by_return:  # smoothed_curves draws the negative of what it is given
+                episode, mean, std = smoothed_curves(-np.stack([r["return"] for r in runs[method.slug]]), window)
+            else:
+                episode, mean, std = smoothed_curves(np.stack([r["final_distance"] for r in runs[method.slug]]), window)
             if labels is not None:
                 label = labels[k] if len(spec.methods) == 1 else f"{labels[k]}: {method.name}"
             elif len(loaded) == 1:
@@ -129,8 +135,8 @@ def learning_curves_figure(result_dirs, path, labels=None, title=None) -> pathli
                 label += f" (window {window})"
             line, = ax.plot(episode, mean, lw=1.2, label=label)
             # A distance is never negative: the band stops at 0 (on the target).
-            ax.fill_between(episode, mean - std, np.minimum(mean + std, 0.0), color=line.get_color(), alpha=0.2,
-                            lw=0)
+            ax.fill_between(episode, mean - std, mean + std if by_return else np.minimum(mean + std, 0.0),
+                            color=line.get_color(), alpha=0.2, lw=0)
     spec0 = loaded[0][0]
     if len(windows) > 1:
         smoothing = f"moving average over episodes/{SMOOTHING}"
@@ -142,8 +148,11 @@ def learning_curves_figure(result_dirs, path, labels=None, title=None) -> pathli
     ax.set_title(f"{heading}\n{smoothing}; band: \u00b11 std over {runs_text} runs", fontsize=10)
     ax.set_xlabel("episode")
     ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
-    ax.set_ylabel(_distance_label(spec0))
-    ax.set_ylim(top=0.02 * max(1.0, -ax.get_ylim()[0]))  # show 0, on the target: the best possible
+    if by_return:
+        ax.set_ylabel("return of the episode\n(dm_control's, 0 to 1000)")
+    else:
+        ax.set_ylabel(_distance_label(spec0))
+        ax.set_ylim(top=0.02 * max(1.0, -ax.get_ylim()[0]))  # show 0, on the target: the best possible
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the curves, never over them
     return _save(fig, path)

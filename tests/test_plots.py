@@ -125,3 +125,21 @@ def test_unfinished_run_names_the_missing_file_and_how_to_resume(reach_dir, tmp_
     message = str(error.value)
     assert message.startswith("runs/vf_global/run_1.npz missing: the run is unfinished")
     assert f"--out {partial}" in message and "--resume" in message and "--runs 2 --episodes 30" in message
+
+
+def test_a_control_folder_s_curve_is_its_mean_return_and_does_not_share_an_axis_with_distances(
+        reach_dir, tmp_path, monkeypatch):
+    from matplotlib.axes import Axes
+
+    spec = spec_lib.parse_spec({"domain": "cartpole", "task": "balance", "runs": 2, "episodes": 4,
+                                "task_kwargs": {"repeat": 8},
+                                "methods": [{"name": "AC", "learner": "actor_critic", "gamma": 0.9}]}, name="tiny")
+    runner.run_spec(spec, tmp_path / "tiny", workers=1, progress_bar=False)
+    returns = np.stack([np.load(tmp_path / "tiny" / "runs" / "ac" / f"run_{r}.npz")["return"] for r in range(2)])
+    drawn, plot = [], Axes.plot
+    monkeypatch.setattr(Axes, "plot", lambda self, x, y, **kw: drawn.append(np.asarray(y)) or plot(self, x, y, **kw))
+    assert_png(plots.learning_curves_figure([tmp_path / "tiny"], tmp_path / "curves.png"))
+    np.testing.assert_allclose(drawn[0], returns.mean(axis=0))  # 4 episodes: not smoothed
+    assert returns.mean() > 100  # dm_control's returns, not 1 - the last reward
+    with pytest.raises(ValueError, match="returns and the arm's distances cannot share"):
+        plots.learning_curves_figure([reach_dir, tmp_path / "tiny"], tmp_path / "x.png")
