@@ -14,8 +14,10 @@ the cores it may use (``sched_setaffinity``, inherited by Ray's and the pool's p
 
 Wall time is from starting the command to its end (Ray's start-up included: what a user waits
 for). Targets: speed-up ray 1 core / ray 2 cores >= 1.8; Ray's overhead
-(ray 2 cores / pool 2 cores - 1) <= 10 %. ``--repeats`` runs the two 2-core measurements that
-many times, alternating their order, and reports the medians. The folders must hold the same
+(ray 2 cores / pool 2 cores - 1) <= 10 %. Beside each wall time, the jobs' own time summed
+over the run files: whether Ray's overhead is in the jobs (slower on Ray) or around them.
+``--repeats`` runs the two 2-core measurements that many times, alternating their order, and
+reports the medians. The folders must hold the same
 arrays and summaries (checked). The load average before and after is recorded: on a machine
 shared with other work the wall times are not clean.
 """
@@ -84,6 +86,18 @@ def run_arrays(out: pathlib.Path) -> dict:
     return found
 
 
+def job_seconds(out: pathlib.Path) -> float:
+    """The jobs' own wall time (each run file's ``wall_time``, summed): what is left of a mode's
+    cores x wall time is its start-up, the gaps between jobs and its own processes' CPU."""
+    import numpy as np
+
+    total = 0.0
+    for path in out.rglob("run_*.npz"):
+        with np.load(path, allow_pickle=False) as z:
+            total += float(z["wall_time"])
+    return total
+
+
 def per_run(out: pathlib.Path) -> list:
     """Every configuration's per-run results in sweep.json, but the measured wall times."""
     configurations = json.loads((out / "sweep.json").read_text())["configurations"]
@@ -129,6 +143,9 @@ def main(argv=None) -> int:
                 pairs.append((ray(f"ray2_{k}", {0, 1}), pool_time))
         load_after = os.getloadavg()
         reference, summary = run_arrays(tmp / "ray1"), per_run(tmp / "ray1")
+        jobs = {"ray, 1 core": job_seconds(tmp / "ray1"),
+                "ray, 2 cores": statistics.median(job_seconds(tmp / f"ray2_{k}") for k in range(args.repeats)),
+                "pool, 2 cores": statistics.median(job_seconds(tmp / f"pool_{k}") for k in range(args.repeats))}
         for name in [f"{kind}_{k}" for k in range(args.repeats) for kind in ("ray2", "pool")]:
             other = run_arrays(tmp / name)
             assert other.keys() == reference.keys() and all(np.array_equal(other[k], reference[k]) for k in other), \
@@ -139,14 +156,14 @@ def main(argv=None) -> int:
     speedup = wall["ray, 1 core"] / wall["ray, 2 cores"]
     overhead = wall["ray, 2 cores"] / wall["pool, 2 cores"] - 1
     result = {"jobs": 9 * args.runs, "runs": args.runs, "episodes": args.episodes, "repeats": args.repeats,
-              "wall_seconds": wall, "ray_and_pool_2_cores": pairs, "speedup_1_to_2_cores": speedup,
+              "wall_seconds": wall, "job_seconds": jobs, "ray_and_pool_2_cores": pairs, "speedup_1_to_2_cores": speedup,
               "ray_overhead_vs_pool": overhead,
               "load_average_before": load_before, "load_average_after": load_after, "cpu_count": os.cpu_count()}
     print(f"9 configurations x {args.runs} runs x {args.episodes} episodes (VF global, reach/constant); load average "
           f"{load_before[0]:.1f} before, {load_after[0]:.1f} after")
-    print("| | wall time |\n|---|---|")
+    print("| | wall time | the jobs' own time, summed |\n|---|---|---|")
     for name, seconds in wall.items():
-        print(f"| {name} | {seconds:.1f} s |")
+        print(f"| {name} | {seconds:.1f} s | {jobs[name]:.1f} s |")
     print(f"speed-up 1 -> 2 cores on Ray: {speedup:.2f}x (target >= 1.8); Ray over the pool on 2 cores: "
           f"{overhead:+.1%} (target <= +10 %)")
     if args.out:

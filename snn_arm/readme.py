@@ -135,13 +135,17 @@ def sweep_scaling(root: pathlib.Path) -> str:
     speedup, overhead = data["speedup_1_to_2_cores"], data["ray_overhead_vs_pool"]
     lines = [f"{data['jobs']} jobs (9 configurations x {data['runs']} runs x {data['episodes']} episodes of VF global "
              f"on reach/constant), `python benchmarks/sweep_scaling.py --runs {data['runs']} "
-             f"--episodes {data['episodes']}` (load average before: {load:.1f}):", "",
-             "| | wall time |", "|---|---|"] + [f"| {name} | {seconds:.1f} s |" for name, seconds in wall.items()]
+             f"--episodes {data['episodes']} --repeats {data['repeats']}` (2-core rows: medians of {data['repeats']}; "
+             f"load average before: {load:.1f}):", "",
+             "| | wall time | the jobs' own time, summed |", "|---|---|---|"]
+    lines += [f"| {name} | {seconds:.1f} s | {data['job_seconds'][name]:.1f} s |" for name, seconds in wall.items()]
     lines += ["", f"Speed-up from 1 to 2 cores on Ray: {speedup:.4f}x (target >= 1.8: "
                   f"{'met' if speedup >= 1.8 else f'missed by {1.8 - speedup:.1g}x'}); Ray's overhead against the "
                   f"process pool on 2 cores: {overhead:+.1%} (target <= +10 %: "
-                  f"{'met' if overhead <= 0.10 else f'missed by {overhead - 0.10:.1%}'}). Same arrays and summaries "
-                  "in every folder (checked)."]
+                  f"{'met' if overhead <= 0.10 else f'missed by {overhead - 0.10:.1%}'}; each pair: "
+                  + ", ".join(f"{r / p - 1:+.1%}" for r, p in data["ray_and_pool_2_cores"]) + "). On 1 core Ray's own "
+                  "processes share the jobs' core, so the jobs' own time is longer there than on 2 cores. Same arrays "
+                  "and summaries in every folder (checked)."]
     return "\n".join(lines)
 
 
