@@ -17,9 +17,9 @@ for). Targets: speed-up ray 1 core / ray 2 cores >= 1.8; Ray's overhead
 (ray 2 cores / pool 2 cores - 1) <= 10 %. Beside each wall time, the jobs' own time summed
 over the run files: whether Ray's overhead is in the jobs (slower on Ray) or around them.
 ``--repeats`` runs the two 2-core measurements that many times, alternating their order, and
-reports the medians. The folders must hold the same
-arrays and summaries (checked). The load average before and after is recorded: on a machine
-shared with other work the wall times are not clean.
+reports the medians. The folders must hold the same arrays and summaries (checked). The load
+average before and after is recorded: on a machine shared with other work the wall times are
+not clean.
 """
 
 from __future__ import annotations
@@ -76,26 +76,18 @@ def timed(cmd: list[str], cores: set[int]) -> float:
     return time.perf_counter() - start
 
 
-def run_arrays(out: pathlib.Path) -> dict:
+def run_files(out: pathlib.Path) -> tuple[dict, float]:
+    """Every run file's arrays but its measured ``wall_time``, and those wall times summed: the
+    jobs' own time (what is left of a mode's cores x wall time is its start-up, the gaps between
+    jobs and its own processes' CPU)."""
     import numpy as np
 
-    found = {}
+    found, seconds = {}, 0.0
     for path in sorted(out.rglob("run_*.npz")):
         with np.load(path, allow_pickle=False) as z:
             found.update({(str(path.relative_to(out)), k): z[k] for k in z.files if k != "wall_time"})
-    return found
-
-
-def job_seconds(out: pathlib.Path) -> float:
-    """The jobs' own wall time (each run file's ``wall_time``, summed): what is left of a mode's
-    cores x wall time is its start-up, the gaps between jobs and its own processes' CPU."""
-    import numpy as np
-
-    total = 0.0
-    for path in out.rglob("run_*.npz"):
-        with np.load(path, allow_pickle=False) as z:
-            total += float(z["wall_time"])
-    return total
+            seconds += float(z["wall_time"])
+    return found, seconds
 
 
 def per_run(out: pathlib.Path) -> list:
@@ -142,17 +134,18 @@ def main(argv=None) -> int:
                 pool_time = pooled(f"pool_{k}")
                 pairs.append((ray(f"ray2_{k}", {0, 1}), pool_time))
         load_after = os.getloadavg()
-        reference, summary = run_arrays(tmp / "ray1"), per_run(tmp / "ray1")
-        jobs = {"ray, 1 core": job_seconds(tmp / "ray1"),
-                "ray, 2 cores": statistics.median(job_seconds(tmp / f"ray2_{k}") for k in range(args.repeats)),
-                "pool, 2 cores": statistics.median(job_seconds(tmp / f"pool_{k}") for k in range(args.repeats))}
+        (reference, one_jobs), summary = run_files(tmp / "ray1"), per_run(tmp / "ray1")
+        jobs = {"ray2": [], "pool": []}
         for name in [f"{kind}_{k}" for k in range(args.repeats) for kind in ("ray2", "pool")]:
-            other = run_arrays(tmp / name)
+            other, seconds = run_files(tmp / name)
+            jobs[name.split("_")[0]].append(seconds)
             assert other.keys() == reference.keys() and all(np.array_equal(other[k], reference[k]) for k in other), \
                 f"{name} holds other arrays than ray1"
             assert per_run(tmp / name) == summary, f"{name} holds another sweep.json than ray1"
     wall = {"ray, 1 core": one, "ray, 2 cores": statistics.median(p[0] for p in pairs),
             "pool, 2 cores": statistics.median(p[1] for p in pairs)}
+    jobs = {"ray, 1 core": one_jobs, "ray, 2 cores": statistics.median(jobs["ray2"]),
+            "pool, 2 cores": statistics.median(jobs["pool"])}
     speedup = wall["ray, 1 core"] / wall["ray, 2 cores"]
     overhead = wall["ray, 2 cores"] / wall["pool, 2 cores"] - 1
     result = {"jobs": 9 * args.runs, "runs": args.runs, "episodes": args.episodes, "repeats": args.repeats,

@@ -143,9 +143,11 @@ def sweep_scaling(root: pathlib.Path) -> str:
                   f"{'met' if speedup >= 1.8 else f'missed by {1.8 - speedup:.1g}x'}); Ray's overhead against the "
                   f"process pool on 2 cores: {overhead:+.1%} (target <= +10 %: "
                   f"{'met' if overhead <= 0.10 else f'missed by {overhead - 0.10:.1%}'}; each pair: "
-                  + ", ".join(f"{r / p - 1:+.1%}" for r, p in data["ray_and_pool_2_cores"]) + "). On 1 core Ray's own "
-                  "processes share the jobs' core, so the jobs' own time is longer there than on 2 cores. Same arrays "
-                  "and summaries in every folder (checked)."]
+                  + ", ".join(f"{r / p - 1:+.1%}" for r, p in data["ray_and_pool_2_cores"]) + ")."]
+    jobs = data["job_seconds"]
+    if jobs["ray, 1 core"] > jobs["ray, 2 cores"]:  # why a speed-up can pass 2x
+        lines[-1] += " On 1 core Ray's own processes share the jobs' core: the jobs' own time is longer there."
+    lines[-1] += " Same arrays and summaries in every folder (checked)."
     return "\n".join(lines)
 
 
