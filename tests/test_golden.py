@@ -4,6 +4,13 @@
 all but the measured wall time) of every run file of short runs of each ``tasks/fig*.toml``,
 computed by the code that produced the committed report. Any change to the physics, the
 tasks, the network, the learners or the runner that moves a result shows here.
+
+The same code gives other bits on another CPU: floating point differs in the last bits between
+machines (seen: the report's machines and an AMD EPYC with AVX2 but no AVX-512, same package
+versions), and a stochastic run diverges from the first flipped sample. So the file holds one set
+per kind of machine the fingerprints were recorded on, and a run must equal one of them; a code
+change moves every set. A new kind of machine is recorded by running the old code there
+(``git checkout`` the commit that made the report) and adding its set.
 """
 
 import hashlib
@@ -17,7 +24,7 @@ from snn_arm import results, runner
 from snn_arm import spec as spec_lib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-GOLDEN = json.loads((ROOT / "tests" / "golden" / "thesis_short_runs.json").read_text())
+GOLDEN = json.loads((ROOT / "tests" / "golden" / "thesis_short_runs.json").read_text())  # {machine: fingerprints}
 EPISODES = {"fig5_12_navigate": 30}  # others: 300
 
 
@@ -38,4 +45,8 @@ def test_thesis_runs_are_unchanged_bit_for_bit(tmp_path, name):
     runner.run_spec(spec, tmp_path, workers=1, progress_bar=False)
     got = {f"{name}/{m.slug}/run_{r}": fingerprint(results.run_path(tmp_path, m, r))
            for m in spec.methods for r in range(spec.runs)}
-    assert got == {k: v for k, v in GOLDEN.items() if k.startswith(f"{name}/")}
+    recorded = {machine: {k: v for k, v in runs.items() if k.startswith(f"{name}/")}
+                for machine, runs in GOLDEN.items()}
+    assert any(got == runs for runs in recorded.values()), (
+        f"{name}: the short runs equal the fingerprints of none of the machines recorded ({', '.join(recorded)}): "
+        "a change moved the results, or this is a new kind of machine (see this file's docstring)")
