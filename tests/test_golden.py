@@ -10,7 +10,8 @@ machines (seen: the report's machines and an AMD EPYC with AVX2 but no AVX-512, 
 versions), and a stochastic run diverges from the first flipped sample. So the file holds one set
 per kind of machine the fingerprints were recorded on, and a run must equal one of them; a code
 change moves every set. A new kind of machine is recorded by running the old code there
-(``git checkout`` the commit that made the report) and adding its set.
+(``git checkout`` the commit that made the report), ``python tests/test_golden.py``, which prints
+this machine's set as JSON, and adding that set under a name for the machine.
 """
 
 import hashlib
@@ -39,14 +40,30 @@ def fingerprint(path: pathlib.Path) -> str:
     return h.hexdigest()
 
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "tasks").glob("fig*.toml")))
-def test_thesis_runs_are_unchanged_bit_for_bit(tmp_path, name):
+NAMES = sorted(p.stem for p in (ROOT / "tasks").glob("fig*.toml"))
+
+
+def short_runs(name: str, out: pathlib.Path) -> dict:
+    """The fingerprints of a thesis spec's short runs, made in ``out``."""
     spec = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", runs=2, episodes=EPISODES.get(name, 300))
-    runner.run_spec(spec, tmp_path, workers=1, progress_bar=False)
-    got = {f"{name}/{m.slug}/run_{r}": fingerprint(results.run_path(tmp_path, m, r))
-           for m in spec.methods for r in range(spec.runs)}
+    runner.run_spec(spec, out, workers=1, progress_bar=False)
+    return {f"{name}/{m.slug}/run_{r}": fingerprint(results.run_path(out, m, r))
+            for m in spec.methods for r in range(spec.runs)}
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_thesis_runs_are_unchanged_bit_for_bit(tmp_path, name):
+    got = short_runs(name, tmp_path)
     recorded = {machine: {k: v for k, v in runs.items() if k.startswith(f"{name}/")}
                 for machine, runs in GOLDEN.items()}
     assert any(got == runs for runs in recorded.values()), (
         f"{name}: the short runs equal the fingerprints of none of the machines recorded ({', '.join(recorded)}): "
         "a change moved the results, or this is a new kind of machine (see this file's docstring)")
+
+
+if __name__ == "__main__":  # this machine's set, to record a new kind of machine
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        json.dump({k: v for n in NAMES for k, v in short_runs(n, pathlib.Path(tmp) / n).items()}, sys.stdout, indent=1)
