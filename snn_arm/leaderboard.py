@@ -189,16 +189,17 @@ def ranking_lines(section: list[dict]) -> list[str]:
 
 
 def _sections(summaries) -> dict:
+    """Rows by (task, episodes): a method is ranked only against methods trained as long."""
     sections: dict = {}
     for summary in summaries:
         for r in rows(summary):
-            sections.setdefault(r["task"], []).append(r)
+            sections.setdefault((r["task"], r["episodes"]), []).append(r)
     return sections
 
 
-def _task_title(task) -> str:
-    domain, name, kwargs = task
-    return f"{domain}/{name}" + ("" if kwargs == "[]" else f" ({kwargs})")
+def _task_title(section_key) -> str:
+    (domain, name, kwargs), episodes = section_key
+    return f"{domain}/{name}" + ("" if kwargs == "[]" else f" ({kwargs})") + f", {episodes} episodes"
 
 
 def table_lines(section: list[dict]) -> list[str]:
@@ -216,7 +217,7 @@ def table_lines(section: list[dict]) -> list[str]:
 
 
 def figure(sections: dict, path: pathlib.Path) -> pathlib.Path:
-    """Per task a panel: every method's mean metric with its interval, at the spec's setting (open)
+    """Per task and budget a panel: every method's mean metric with its interval, at the spec's setting (open)
     and at its best (filled)."""
     import matplotlib
 
@@ -257,7 +258,7 @@ def write(sweeps_dir, results_dir, out) -> pathlib.Path:
     sections = _sections(summaries)
     picture = figure(sections, out.with_suffix(FIGURE_SUFFIX))
     lines = ["# snn-arm leaderboard", "",
-             "Every method per task at its spec's setting and at its best setting from a sweep "
+             "Every method per task (and training budget) at its spec's setting and at its best setting from a sweep "
              f"(`{sweeps_dir}/*.toml`), made from the sweeps' summaries in `{results_dir}` by `snn-arm leaderboard`. "
              "Mean over runs of the final distance (or return) over the last 5 % of each run's episodes, with a "
              "bootstrap 95 % interval. *Success*: runs whose final greedy policy hits the target in every "

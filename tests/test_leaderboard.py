@@ -116,3 +116,17 @@ def test_the_committed_leaderboard_is_what_its_committed_summaries_give(tmp_path
     out = leaderboard.write("tasks/sweeps", "renders/sweeps", tmp_path / "leaderboard.md")
     made = out.read_text().replace(str(out), "renders/leaderboard.md")
     assert made == (root / "renders" / "leaderboard.md").read_text(), "rebuild it with `snn-arm leaderboard`"
+
+
+def test_sweeps_of_one_task_at_other_budgets_are_ranked_apart(tmp_path):
+    """A method tuned at 100 episodes is not ranked against one at 200: one section per budget."""
+    short = summary("short", [config("confirm/a/spec", "A", [1.0, 2.0, 3.0]),
+                              config("confirm/a/alpha_0.1", "A", [0.5, 1.0, 1.5], params={"alpha": 0.1})],
+                    {"A": tuned("confirm/a/spec", "confirm/a/alpha_0.1")})
+    long = summary("long", [config("confirm/b/spec", "B", [0.1, 0.2, 0.3])],
+                   {"B": {"tuned": False, "spec": "confirm/b/spec", "best": None}})
+    long["configurations"][0]["episodes"] = 200
+    text = page(tmp_path, [short, long])
+    assert "## reach/constant, 100 episodes\n" in text and "## reach/constant, 200 episodes\n" in text
+    assert "- A, best minus spec setting, run by run: -1.000" in text
+    assert "Ranking" not in text  # one method per budget: nothing to rank A against
