@@ -53,15 +53,25 @@ def thesis_constant(root: pathlib.Path) -> str:
     return "\n".join(lines)
 
 
+def _rests_on(root: pathlib.Path, row: dict) -> str:
+    """'N runs x E episodes: ' of a claim about one spec, from its committed summary ('' for others)."""
+    if "spec" not in row:
+        return ""
+    spec = _json(root, REPORT / row["spec"] / "results.json")["spec"]
+    return f"{spec['runs']} runs x {spec['episodes']} episodes: "
+
+
 def beyond_claims(root: pathlib.Path) -> str:
-    """The targets of the report's parts beyond the thesis, each with its verdict and evidence."""
+    """The targets of the report's parts beyond the thesis, each with its verdict and evidence (and
+    the runs it rests on, for a claim about one spec)."""
     verdicts = _json(root, REPORT / "verdicts.json")
     lines = []
     for part, data in verdicts.items():
         if part == "thesis":
             continue
         lines += [f"`{part}` ({data['label']}):", "", "| target | verdict | evidence |", "|---|---|---|"]
-        lines += [f"| {row['claim']} | {row['verdict']} | {row['evidence']} |" for row in data["claims"]] + [""]
+        lines += [f"| {row['claim']} | {row['verdict']} | {_rests_on(root, row)}{row['evidence']} |"
+                  for row in data["claims"]] + [""]
     return "\n".join(lines).rstrip() if lines else "No part beyond the thesis has results in the committed report yet."
 
 

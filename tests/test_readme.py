@@ -37,3 +37,14 @@ def test_the_leaderboard_block_names_each_sweep_s_budget_and_a_one_method_task_s
         "- reach/constant: The order survives tuning.",
         "- navigate/default: A, best minus spec setting, run by run: -2",
         "- Not run yet: `t`"]
+
+
+def test_a_claim_about_one_spec_says_how_many_runs_it_rests_on(tmp_path):
+    (tmp_path / "renders/report/s").mkdir(parents=True)
+    (tmp_path / "renders/report/s/results.json").write_text('{"spec": {"runs": 5, "episodes": 1000}}')
+    (tmp_path / "renders/report/verdicts.json").write_text(
+        '{"thesis": {}, "delayed": {"label": "Full run", "claims": ['
+        '{"claim": "s: Goal", "verdict": "**not reached**", "evidence": "best 5%", "spec": "s"},'
+        '{"claim": "about two specs", "verdict": "**met**", "evidence": "e"}]}}')
+    assert readme.beyond_claims(tmp_path).splitlines()[-2:] == [
+        "| s: Goal | **not reached** | 5 runs x 1000 episodes: best 5% |", "| about two specs | **met** | e |"]
