@@ -27,11 +27,15 @@ def _json(root: pathlib.Path, path) -> dict:
     return json.loads((root / path).read_text())
 
 
+def _thesis_minutes(root: pathlib.Path) -> float:
+    """The wall time of the committed report's thesis runs, in minutes."""
+    return sum(_json(root, p.relative_to(root))["wall_time"] for p in (root / REPORT).glob("fig*/results.json")) / 60
+
+
 def thesis_claims(root: pathlib.Path) -> str:
     """The thesis's claims, each with its verdict and evidence, from the committed report."""
     verdicts = _json(root, REPORT / "verdicts.json")["thesis"]
-    minutes = sum(_json(root, p.relative_to(root))["wall_time"] for p in (root / REPORT).glob("fig*/results.json"))
-    lines = [f"{verdicts['label']}; the runs took {minutes / 60:.1f} min on 2 cores.", "",
+    lines = [f"{verdicts['label']}; the runs took {_thesis_minutes(root):.1f} min on 2 cores.", "",
              "| thesis claim | on MuJoCo | evidence |", "|---|---|---|"]
     for n, row in enumerate(verdicts["claims"], 1):
         lines.append(f"| {n}. {row['claim']} | {row['verdict']} | {row['evidence']} |")
@@ -102,7 +106,7 @@ def bench(root: pathlib.Path) -> str:
         value = data["ratios"][key]
         task = "navigate/default_sparse" if "sparse" in key else "reach/complex_xor"
         lines.append(f"| {what} | {task} | {value:.2f}x | <= 2x | {'met' if value <= 2 else 'missed'} |")
-    minutes = sum(_json(root, p.relative_to(root))["wall_time"] for p in (root / REPORT).glob("fig*/results.json")) / 60
+    minutes = _thesis_minutes(root)
     verdict = "met" if minutes <= 9 else f"missed by {minutes - 9:.1f} min"
     lines.append(f"| `snn-arm reproduce`, the thesis's settings (the committed report's wall time, run while other "
                  "work shared the machine) | chapter 5 | "
@@ -142,19 +146,18 @@ def sweep_scaling(root: pathlib.Path) -> str:
     benchmarks/sweep_scaling.py's committed output."""
     data = _json(root, "renders/sweep_scaling.json")
     wall, load = data["wall_seconds"], data["load_average_before"][0]
-    speedup, overhead = data["speedup_1_to_2_cores"], data["ray_overhead_vs_pool"]
+    speedup, overhead, jobs = data["speedup_1_to_2_cores"], data["ray_overhead_vs_pool"], data["job_seconds"]
     lines = [f"{data['jobs']} jobs (9 configurations x {data['runs']} runs x {data['episodes']} episodes of VF global "
              f"on reach/constant), `python benchmarks/sweep_scaling.py --runs {data['runs']} "
              f"--episodes {data['episodes']} --repeats {data['repeats']}` (2-core rows: medians of {data['repeats']}; "
              f"load average before: {load:.1f}):", "",
              "| | wall time | the jobs' own time, summed |", "|---|---|---|"]
-    lines += [f"| {name} | {seconds:.1f} s | {data['job_seconds'][name]:.1f} s |" for name, seconds in wall.items()]
+    lines += [f"| {name} | {seconds:.1f} s | {jobs[name]:.1f} s |" for name, seconds in wall.items()]
     lines += ["", f"Speed-up from 1 to 2 cores on Ray: {speedup:.4f}x (target >= 1.8: "
                   f"{'met' if speedup >= 1.8 else f'missed by {1.8 - speedup:.1g}x'}); Ray's overhead against the "
                   f"process pool on 2 cores: {overhead:+.1%} (target <= +10 %: "
                   f"{'met' if overhead <= 0.10 else f'missed by {overhead - 0.10:.1%}'}; each pair: "
                   + ", ".join(f"{r / p - 1:+.1%}" for r, p in data["ray_and_pool_2_cores"]) + ")."]
-    jobs = data["job_seconds"]
     if jobs["ray, 1 core"] > jobs["ray, 2 cores"]:  # why a speed-up can pass 2x
         lines[-1] += " On 1 core Ray's own processes share the jobs' core: the jobs' own time is longer there."
     lines[-1] += " Same arrays and summaries in every folder (checked)."
