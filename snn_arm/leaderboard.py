@@ -34,21 +34,34 @@ def figure_order(name: str):
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
 
 
-def load(sweeps_dir, results_dir) -> tuple[list[dict], list[str]]:
-    """The summaries of the sweeps in ``sweeps_dir`` that have results in ``results_dir/<sweep>``
-    (in figure order), and the names of those that have none yet."""
+def load(sweeps_dir, results_dir) -> tuple[list[dict], list[str], list[tuple[str, str]]]:
+    """The summaries of the sweeps in ``sweeps_dir`` that have finished in ``results_dir/<sweep>``
+    (in figure order), the names of those not started, and of those in progress with how far each got."""
     paths = sorted(pathlib.Path(sweeps_dir).glob("*.toml"), key=lambda p: figure_order(p.stem))
     if not paths:
         raise FileNotFoundError(f"no sweep files in {sweeps_dir}: run from the repository root or pass --sweeps")
-    found, missing = [], []
+    found, missing, running = [], [], []
     for path in paths:
         summary = pathlib.Path(results_dir) / path.stem / SUMMARY_FILE
         data = files.read_json(summary, "sweep summary") if summary.exists() else None
-        if data is None or data.get("status") != "finished":
+        if data is None:
             missing.append(path.stem)
+        elif data.get("status") != "finished":
+            running.append((path.stem, progress(data)))
         else:
             found.append(data)
-    return found, missing
+    return found, missing, running
+
+
+def progress(data: dict) -> str:
+    """How far an unfinished sweep got, from its summary: its finished configurations."""
+    grid = data["sweep"]["configurations"]
+    done = [c["folder"] for c in data.get("configurations", [])]
+    in_grid = sum(f in grid for f in done)
+    text = f"{in_grid} of {len(grid)} grid configurations"
+    if len(done) > in_grid:
+        text += f" and {len(done) - in_grid} of the confirmation stage"
+    return text + " finished"
 
 
 # --- rows ----------------------------------------------------------------------------
@@ -250,11 +263,11 @@ def figure(sections: dict, path: pathlib.Path) -> pathlib.Path:
 def write(sweeps_dir, results_dir, out) -> pathlib.Path:
     """Writes the leaderboard (markdown) to ``out`` and its figure beside it; returns ``out``."""
     out = pathlib.Path(out)
-    summaries, missing = load(sweeps_dir, results_dir)
+    summaries, missing, running = load(sweeps_dir, results_dir)
     if not summaries:
-        raise FileNotFoundError(f"no finished sweep in {results_dir} for the sweeps of {sweeps_dir} "
-                                f"({', '.join(missing)}); run `snn-arm sweep {sweeps_dir}/<name>.toml --out "
-                                f"{results_dir}/<name>` first")
+        names = ", ".join(missing + [name for name, _ in running])
+        raise FileNotFoundError(f"no finished sweep in {results_dir} for the sweeps of {sweeps_dir} ({names}); run "
+                                f"`snn-arm sweep {sweeps_dir}/<name>.toml --out {results_dir}/<name>` first")
     sections = _sections(summaries)
     picture = figure(sections, out.with_suffix(FIGURE_SUFFIX))
     lines = ["# snn-arm leaderboard", "",
@@ -271,6 +284,9 @@ def write(sweeps_dir, results_dir, out) -> pathlib.Path:
              f"![leaderboard]({picture.name})", ""]
     for task, section in sections.items():
         lines += [f"## {_task_title(task)}", ""] + table_lines(section) + [""] + ranking_lines(section) + [""]
+    if running:
+        lines += ["In progress (continued with `--resume`): "
+                  + ", ".join(f"`{name}` ({how})" for name, how in running), ""]
     if missing:
         lines += ["Not run yet: " + ", ".join(f"`{m}`" for m in missing), ""]
     lines += ["Made by:", "", "```sh"]

@@ -130,10 +130,10 @@ def leaderboard(root: pathlib.Path) -> str:
             task = line[3:]
         elif task and line.startswith("- "):
             tasks.setdefault(task, []).append(line[2:])
-        elif line.startswith("Not run yet:"):
-            tasks["Not run yet"] = [line]
+        elif line.startswith(("Not run yet:", "In progress")):
+            tasks[line.split(":")[0]] = [line]
     for task, entries in tasks.items():
-        if task == "Not run yet":
+        if task.startswith(("Not run yet", "In progress")):
             lines.append(f"- {entries[0]}")
             continue
         ranked = [t for t in entries if t.startswith(("Ranking", "... with every", "The order"))]

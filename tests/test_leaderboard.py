@@ -58,6 +58,8 @@ def test_the_median_first_hit_is_never_when_half_the_runs_never_hit():
 
 
 def page(tmp_path, summaries, missing=()):
+    """The leaderboard of these summaries (a summary whose status is not "finished": a sweep in
+    progress) and of sweep files with no summary yet."""
     (tmp_path / "sweeps").mkdir()
     for s in summaries:
         (tmp_path / "sweeps" / f"{s['sweep']['name']}.toml").write_text("")
@@ -75,7 +77,10 @@ def test_the_ranking_is_compared_before_and_after_tuning_run_by_run(tmp_path):
                       config("confirm/b/spec", "B", [1.0, 2.0, 3.0]),
                       config("confirm/b/alpha_0.1", "B", [0.0, 0.5, 1.0], params={"alpha": 0.1})]
     methods = {"A": tuned("confirm/a/spec", "confirm/a/spec"), "B": tuned("confirm/b/spec", "confirm/b/alpha_0.1")}
-    text = page(tmp_path, [summary("s", configurations, methods)], missing=["later"])
+    unfinished = {"sweep": {"name": "half", "configurations": ["grid/a/x", "grid/a/y", "grid/b/z"]},
+                  "status": "running", "configurations": [config(f, f[5], [1.0]) for f in
+                                                          ("grid/a/x", "grid/a/y", "grid/b/z", "confirm/a/x")]}
+    text = page(tmp_path, [summary("s", configurations, methods), unfinished], missing=["later"])
     assert "- Ranking by mean final distance, best first, at the spec's settings: A 1.000 < B 2.000" in text
     assert "- ... with every tuned method at its best setting: B 0.500 < A 1.000" in text
     assert "- The order does not survive tuning." in text
@@ -84,7 +89,10 @@ def test_the_ranking_is_compared_before_and_after_tuning_run_by_run(tmp_path):
     assert "| A | spec = best of 3 (confirmed on fresh seeds) | alpha 0.02 | 3 x 100 (1) | 1.000 [" in text
     assert "| B | best of 3 (confirmed on fresh seeds) | alpha 0.1 | 3 x 100 (1) | 0.500 [" in text
     assert "| never (0/3 runs) | s |" in text
-    assert "Not run yet: `later`" in text
+    assert "Not run yet: `later`\n" in text
+    assert ("In progress (continued with `--resume`): `half` (3 of 3 grid configurations and 1 of the confirmation "
+            "stage finished)\n") in text
+    assert "| half |" not in text  # an unfinished sweep gives no rows
     assert (tmp_path / "out" / "lb.png").exists()
 
 

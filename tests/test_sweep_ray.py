@@ -4,6 +4,7 @@ kills and resumes, and the leaderboard made from the result files."""
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -61,6 +62,9 @@ def test_a_job_that_fails_is_named_in_one_line_and_the_others_finish(cluster, tm
     assert "FileExistsError" in err[0] and "Ray Tune's record: " in err[0], err
     for alpha in ("0.005", "0.02"):
         assert len(list((out / f"grid/vf_global/alpha_{alpha}/runs/vf_global").glob("run_*.npz"))) == 3
+    # sweep.json lists the finished configurations (what another machine would continue from).
+    listed = {c["folder"] for c in json.loads((out / "sweep.json").read_text())["configurations"]}
+    assert listed == {"grid/vf_global/alpha_0.005", "grid/vf_global/alpha_0.02", "grid/cma_es/spec"}
 
 
 def _start(sweep_file, out, address, *extra):
@@ -219,6 +223,57 @@ def test_the_summary_and_the_leaderboard_say_what_the_run_files_say(swept, tmp_p
     # Made again from the same files: the same page.
     again = leaderboard.write(tmp_path / "sweeps", tmp_path / "res", tmp_path / "lb2" / "leaderboard.md").read_text()
     assert again.replace("lb2", "lb") == text
+
+
+class _CopyingCluster:
+    """Stands in for Ray: a job "runs" by copying its run file from a finished sweep, and the
+    invocation ends (as a machine would) after ``jobs`` of them."""
+
+    def __init__(self, source, jobs):
+        self.source, self.jobs = source, jobs
+
+    def run(self, configurations, out, stop, clock, progress_bar, job_done):
+        for c in configurations:
+            for r in range(c.spec.runs):
+                if self.jobs == 0:
+                    return "interrupted"
+                self.jobs -= 1
+                target = results.run_path(out / c.folder, c.method, r)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy(results.run_path(self.source / c.folder, c.method, r), target)
+                job_done(c.folder)
+        return "finished"
+
+
+def test_a_sweep_continues_on_another_machine_from_its_summary_alone(swept, tmp_path):
+    """sweep.json lists each configuration as its last job finishes; carried alone to another
+    machine (the run folders stay behind), --resume there runs only the configurations it does not
+    list and ends with the summary of a sweep that never moved."""
+    tmp, s, summary = swept
+    first, second = s.configurations[0], s.configurations[1]
+    here = tmp_path / "here"
+    sweep._check_folder(s, here, resume=False)
+    assert not sweep.Ledger(s, here).run(_CopyingCluster(tmp / "out", first.spec.runs + 1), s.configurations,
+                                         None, None, False)
+    partial = json.loads((here / "sweep.json").read_text())
+    assert partial["status"] == "running" and [c["folder"] for c in partial["configurations"]] == [first.folder]
+    assert partial["configurations"][0] == next(c for c in summary["configurations"] if c["folder"] == first.folder)
+    assert leaderboard.progress(partial) == "1 of 3 grid configurations finished"
+
+    there = tmp_path / "there"
+    there.mkdir()
+    shutil.copy(here / "sweep.json", there)
+    again = sweep.run_sweep(s, there, resume=True, progress_bar=False)
+    assert not (there / first.folder / "runs").exists()  # not run again
+    assert len(list((there / second.folder).rglob("run_*.npz"))) == second.spec.runs
+
+    def without_wall_time(c):
+        return {**c, "per_run": {k: v for k, v in c.get("per_run", {}).items() if k != "wall_time"}}
+
+    assert [without_wall_time(c) for c in again["configurations"]] == \
+        [without_wall_time(c) for c in summary["configurations"]]
+    assert again["methods"] == summary["methods"]
+    assert json.loads((there / "sweep.json").read_text())["status"] == "finished"
 
 
 def test_a_sweep_killed_twice_at_random_moments_resumes_to_the_files_of_an_uninterrupted_one(cluster, tmp_path):

@@ -33,13 +33,15 @@ episodes, or highest return: ``metric``) and its spec setting run again with ``c
 Output folder::
 
     sweep.json                  the sweep as resolved and, per configuration, its per-run results
+                                (while it runs: of each configuration finished so far; ``Ledger``)
     grid/<method>/<setting>/    one ``snn-arm run`` folder per configuration (spec.json with its one
     confirm/<method>/<setting>/ method, runs/, results.json), read by ``snn-arm plot``
     wall_time.json              seconds spent by every invocation of the sweep
     .tune/                      Ray Tune's own bookkeeping (safe to delete)
 
 A killed sweep continues with ``--resume``: a job whose run file exists is not run again, an
-unfinished one continues from its checkpoint, and the files are those of an uninterrupted sweep.
+unfinished one continues from its checkpoint, and the files are those of an uninterrupted sweep;
+on another machine, from sweep.json alone (``Ledger``).
 """
 
 from __future__ import annotations
@@ -396,23 +398,23 @@ def run_sweep(sweep: Sweep, out, address: str | None = None, workers: int | None
     results.check_memory(sweep.base, workers or os.cpu_count() or 1)
     with files.FolderLock(out), runner.Stop() as stop:
         _check_folder(sweep, out, resume)
+        ledger = Ledger(sweep, out)
         clock = runner.WallClock(out)
         status = "interrupted"
         try:
             with ray_tune.Cluster(address, workers) as cluster:
-                finished = cluster.run(sweep.configurations, out, stop, clock, progress_bar) == "finished"
+                finished = ledger.run(cluster, sweep.configurations, stop, clock, progress_bar)
                 if finished and sweep.confirm is not None:
-                    grid = [_summary(c, out, sweep.metric) for c in sweep.configurations]
-                    stage = confirm_configurations(sweep, grid)
+                    stage = confirm_configurations(sweep, [ledger.entry(c) for c in sweep.configurations])
                     for c in stage:
                         runner.prepare(c.spec, out / c.folder, resume=True)
-                    finished = cluster.run(stage, out, stop, clock, progress_bar) == "finished"
+                    finished = ledger.run(cluster, stage, stop, clock, progress_bar)
                 status = "finished" if finished else "interrupted"
         finally:
             clock.write(status)
         if status == "interrupted":
             raise runner.Interrupted
-        return summarise(sweep, out)
+        return summarise(sweep, out, ledger)
 
 
 def _summary(c: Configuration, out: pathlib.Path, metric: str) -> dict:
@@ -433,7 +435,48 @@ def _summary(c: Configuration, out: pathlib.Path, metric: str) -> dict:
     return {**entry, "status": "done", "mean": float(np.mean(per_run[metric])), "per_run": per_run}
 
 
-def summarise(sweep: Sweep, out) -> dict:
+class Ledger:
+    """The entries of sweep.json of the configurations finished so far, written as each finishes.
+
+    sweep.json is the one file of a sweep small enough to keep (commit) when its run folders cannot
+    follow it to another machine: on --resume, a configuration it lists is not run again, and its
+    entry stands in for its run files where they are absent. So a sweep longer than one machine's
+    time continues elsewhere from that file (and wall_time.json), losing at most the
+    configurations that were not finished."""
+
+    def __init__(self, sweep: Sweep, out: pathlib.Path):
+        self.sweep, self.out = sweep, out
+        path = out / SUMMARY_FILE
+        stored = files.read_json(path, "sweep summary") if path.exists() else {}
+        self.entries = {c["folder"]: c for c in stored.get("configurations", [])}
+
+    def _complete(self, c: Configuration) -> bool:
+        return all(runner.checkpointed_episodes(c.spec, c.method, r, self.out / c.folder) >= c.spec.episodes
+                   for r in range(c.spec.runs))
+
+    def entry(self, c: Configuration) -> dict:
+        """The configuration's entry: from its run files when they are all here, else as recorded."""
+        if c.folder in self.entries and not self._complete(c):
+            return self.entries[c.folder]
+        return _summary(c, self.out, self.sweep.metric)
+
+    def _record(self, c: Configuration) -> None:
+        if c.folder not in self.entries and self._complete(c):
+            self.entries[c.folder] = _summary(c, self.out, self.sweep.metric)
+            files.write_json(self.out / SUMMARY_FILE, {"sweep": self.sweep.definition, "status": "running",
+                                                      "configurations": list(self.entries.values())}, indent=1)
+
+    def run(self, cluster, configurations, stop, clock, progress_bar) -> bool:
+        """Every job of the configurations not yet recorded, each recorded once its last job is done
+        (one finished by an invocation killed before it could say so: now); True when all finished."""
+        for c in configurations:
+            self._record(c)
+        todo = {c.folder: c for c in configurations if c.folder not in self.entries}
+        return cluster.run(list(todo.values()), self.out, stop, clock, progress_bar,
+                           lambda folder: self._record(todo[folder])) == "finished"
+
+
+def summarise(sweep: Sweep, out, ledger: Ledger | None = None) -> dict:
     """Writes ``sweep.json``: the sweep's definition; per configuration (grid stage, then confirmation
     stage) its method, setting, resolved params, folder, seed and per-run results over the last 5 %
     of episodes (final distance, return, sampled hit rate), the final greedy evaluation's hit rate
@@ -441,9 +484,9 @@ def summarise(sweep: Sweep, out) -> dict:
     of its spec setting and of its chosen setting (``best``), and whether the best was measured on
     the seeds it was chosen on."""
     out = pathlib.Path(out)
-    grid = [_summary(c, out, sweep.metric) for c in sweep.configurations]
-    stage = [_summary(c, out, sweep.metric) for c in
-             (confirm_configurations(sweep, grid) if sweep.confirm is not None else [])]
+    ledger = ledger or Ledger(sweep, out)
+    grid = [ledger.entry(c) for c in sweep.configurations]
+    stage = [ledger.entry(c) for c in (confirm_configurations(sweep, grid) if sweep.confirm is not None else [])]
     methods = {}
     for method in sweep.base.methods:
         tuned = method.name in sweep.fields

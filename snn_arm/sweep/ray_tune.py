@@ -81,9 +81,9 @@ class _Tracker(tune.Callback, tune.Stopper):
     """Counts finished jobs, keeps the wall clock, passes a stop request to the jobs, and stops the
     experiment once no job runs any more (so that every running one could checkpoint)."""
 
-    def __init__(self, configurations, out, stop, flag, clock, bar):
+    def __init__(self, configurations, out, stop, flag, clock, bar, job_done):
         self.paths = {c.folder: (c.spec, out / c.folder) for c in configurations}
-        self.stop, self.flag, self.clock, self.bar = stop, flag, clock, bar
+        self.stop, self.flag, self.clock, self.bar, self.job_done = stop, flag, clock, bar, job_done
         self.running, self.statuses, self.problem, self.asked = set(), [], None, False
 
     def __getstate__(self):
@@ -108,9 +108,12 @@ class _Tracker(tune.Callback, tune.Stopper):
             folder, run = trial.config["job"]
             spec, path = self.paths[folder]
             written = results.run_path(path, spec.methods[0], run)
-            if status == "done" and not written.exists() and self.problem is None:
-                self.problem = (f"{written} was written by a Ray worker but is not here: --out must be a folder "
-                                "every Ray node sees at the same path (a shared file system)")
+            if status == "done" and not written.exists():
+                if self.problem is None:
+                    self.problem = (f"{written} was written by a Ray worker but is not here: --out must be a folder "
+                                    "every Ray node sees at the same path (a shared file system)")
+            elif self.job_done is not None:
+                self.job_done(folder)
 
     def on_trial_complete(self, iteration, trials, trial, **info):
         self.running.discard(trial.trial_id)
@@ -157,9 +160,10 @@ class Cluster:
         if self.owned:
             ray.shutdown()
 
-    def run(self, configurations, out: pathlib.Path, stop, clock, progress_bar: bool = True) -> str:
+    def run(self, configurations, out: pathlib.Path, stop, clock, progress_bar: bool = True, job_done=None) -> str:
         """Every unfinished job of ``configurations``: "finished" or "interrupted"; RuntimeError
-        naming the first job that failed."""
+        naming the first job that failed. ``job_done(folder)`` is called in this process after each
+        job that finished."""
         from tqdm import tqdm
 
         jobs = [[c.folder, r] for c in configurations for r in range(c.spec.runs)
@@ -172,7 +176,7 @@ class Cluster:
         stage = configurations[0].stage
         bar = tqdm(total=total, initial=total - len(jobs), unit="job", desc=f"{stage} stage", disable=not progress_bar,
                    file=sys.stderr, mininterval=0.5 if sys.stderr.isatty() else 30.0)
-        tracker = _Tracker(configurations, out, stop, flag, clock, bar)
+        tracker = _Tracker(configurations, out, stop, flag, clock, bar, job_done)
         for key, value in TUNE_ENV.items():
             os.environ.setdefault(key, value)
         trainable = tune.with_parameters(_job, specs={c.folder: c.spec.to_dict() for c in configurations},
