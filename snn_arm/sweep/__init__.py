@@ -455,10 +455,9 @@ class Ledger:
                    for r in range(c.spec.runs))
 
     def entry(self, c: Configuration) -> dict:
-        """The configuration's entry: from its run files when they are all here, else as recorded."""
-        if c.folder in self.entries and not self._complete(c):
-            return self.entries[c.folder]
-        return _summary(c, self.out, self.sweep.metric)
+        """The configuration's entry as recorded when it finished (here or on another machine), else
+        from its run files."""
+        return self.entries.get(c.folder) or _summary(c, self.out, self.sweep.metric)
 
     def _record(self, c: Configuration) -> None:
         if c.folder not in self.entries and self._complete(c):

@@ -112,7 +112,7 @@ class _Tracker(tune.Callback, tune.Stopper):
                 if self.problem is None:
                     self.problem = (f"{written} was written by a Ray worker but is not here: --out must be a folder "
                                     "every Ray node sees at the same path (a shared file system)")
-            elif self.job_done is not None:
+            else:
                 self.job_done(folder)
 
     def on_trial_complete(self, iteration, trials, trial, **info):
@@ -160,7 +160,7 @@ class Cluster:
         if self.owned:
             ray.shutdown()
 
-    def run(self, configurations, out: pathlib.Path, stop, clock, progress_bar: bool = True, job_done=None) -> str:
+    def run(self, configurations, out: pathlib.Path, stop, clock, progress_bar, job_done) -> str:
         """Every unfinished job of ``configurations``: "finished" or "interrupted"; RuntimeError
         naming the first job that failed. ``job_done(folder)`` is called in this process after each
         job that finished."""
