@@ -92,15 +92,19 @@ KILL_SWEEP = SWEEP.replace("[confirm]\nseed = 9\nruns = 2\n", "")
 KILL_SPEC = SPEC.replace("episodes = 300", "episodes = 3000").replace("runs = 3", "runs = 4")
 
 
-def test_ctrl_c_on_a_sweep_with_its_own_ray_checkpoints_the_jobs_and_says_how_to_resume(tmp_path):
+@pytest.mark.parametrize("how", ["SIGINT to the group", "SIGTERM"])
+def test_ctrl_c_or_kill_on_a_sweep_with_its_own_ray_checkpoints_the_jobs_and_says_how_to_resume(tmp_path, how):
     """The default: Ray started by the sweep on this machine's cores (first in this module, before the
-    module's own Ray starts). Ctrl-C (SIGINT to the group): the running jobs checkpoint at an episode
-    boundary, one line says how to continue, exit code 130."""
+    module's own Ray starts). Ctrl-C (SIGINT to the group) or `kill` (SIGTERM to the driver): the
+    running jobs checkpoint at an episode boundary, one line says how to continue, exit code 130."""
     sweep_file = _files(tmp_path / "files", KILL_SPEC.replace("episodes = 3000", "episodes = 20000"), KILL_SWEEP)
     out = tmp_path / "out"
     cmd, proc = _start(sweep_file, out, None, "--workers", "2")
     _wait_for(lambda: len(list(out.rglob("*.ckpt"))) >= 2)
-    os.killpg(proc.pid, signal.SIGINT)
+    if how == "SIGTERM":
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(proc.pid, signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     lines = [line for line in stderr.splitlines() if line.strip() and "job/s" not in line and "%|" not in line]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import pathlib
+import signal
 import sys
 import time
 
@@ -149,11 +150,15 @@ class Cluster:
         # this process's environment, a cluster's are told.
         snn_arm.single_thread_blas()
         options = dict(log_to_driver=False, logging_level=logging.ERROR)
+        # ray.init makes SIGTERM exit the driver at once; the sweep's own handler (runner.Stop) lets
+        # the running jobs checkpoint first, so it is put back.
+        sigterm = signal.getsignal(signal.SIGTERM)
         if self.address:
             blas = {k: os.environ.get(k, "1") for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
             ray.init(address=self.address, runtime_env={"env_vars": blas}, **options)
         else:
             ray.init(num_cpus=self.workers or os.cpu_count() or 1, include_dashboard=False, **options)
+        signal.signal(signal.SIGTERM, sigterm)
         self.owned = True
 
     def __exit__(self, *exc):
