@@ -124,21 +124,18 @@ def leaderboard(root: pathlib.Path) -> str:
         f"`{d['sweep']['name']}` ({d['sweep']['spec']['runs']} runs x {d['sweep']['spec']['episodes']} episodes "
         "per configuration)" for d in summaries if d["status"] == "finished")]
     tasks: dict = {}
-    task = None
+    task, unfinished = None, []
     for line in (root / "renders/leaderboard.md").read_text().splitlines():
         if line.startswith("## "):
             task = line[3:]
         elif task and line.startswith("- "):
             tasks.setdefault(task, []).append(line[2:])
         elif line.startswith(("Not run yet:", "In progress")):
-            tasks[line.split(":")[0]] = [line]
+            unfinished.append(f"- {line}")
     for task, entries in tasks.items():
-        if task.startswith(("Not run yet", "In progress")):
-            lines.append(f"- {entries[0]}")
-            continue
         ranked = [t for t in entries if t.startswith(("Ranking", "... with every", "The order"))]
         lines += [f"- {task}: {t}" for t in (ranked or [t for t in entries if ", best minus spec setting" in t])]
-    return "\n".join(lines)
+    return "\n".join(lines + unfinished)
 
 
 def sweep_scaling(root: pathlib.Path) -> str:

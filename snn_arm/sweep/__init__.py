@@ -87,6 +87,11 @@ class Configuration:
     def folder(self) -> str:
         return f"{self.stage}/{self.method.slug}/{setting_name(self.setting)}"
 
+    def unfinished_runs(self, out: pathlib.Path) -> list[int]:
+        """The runs with neither a run file nor a divergence record in ``out/<folder>``."""
+        return [r for r in range(self.spec.runs)
+                if runner.checkpointed_episodes(self.spec, self.method, r, out / self.folder) < self.spec.episodes]
+
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
@@ -450,17 +455,13 @@ class Ledger:
         stored = files.read_json(path, "sweep summary") if path.exists() else {}
         self.entries = {c["folder"]: c for c in stored.get("configurations", [])}
 
-    def _complete(self, c: Configuration) -> bool:
-        return all(runner.checkpointed_episodes(c.spec, c.method, r, self.out / c.folder) >= c.spec.episodes
-                   for r in range(c.spec.runs))
-
     def entry(self, c: Configuration) -> dict:
         """The configuration's entry as recorded when it finished (here or on another machine), else
         from its run files."""
         return self.entries.get(c.folder) or _summary(c, self.out, self.sweep.metric)
 
     def _record(self, c: Configuration) -> None:
-        if c.folder not in self.entries and self._complete(c):
+        if c.folder not in self.entries and not c.unfinished_runs(self.out):
             self.entries[c.folder] = _summary(c, self.out, self.sweep.metric)
             files.write_json(self.out / SUMMARY_FILE, {"sweep": self.sweep.definition, "status": "running",
                                                       "configurations": list(self.entries.values())}, indent=1)

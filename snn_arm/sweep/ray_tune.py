@@ -171,8 +171,7 @@ class Cluster:
         job that finished."""
         from tqdm import tqdm
 
-        jobs = [[c.folder, r] for c in configurations for r in range(c.spec.runs)
-                if runner.checkpointed_episodes(c.spec, c.method, r, out / c.folder) < c.spec.episodes]
+        jobs = [[c.folder, r] for c in configurations for r in c.unfinished_runs(out)]
         total = sum(c.spec.runs for c in configurations)
         if not jobs:
             return "finished"
