@@ -54,13 +54,16 @@ def load(sweeps_dir, results_dir) -> tuple[list[dict], list[str], list[tuple[str
 
 
 def progress(data: dict) -> str:
-    """How far an unfinished sweep got, from its summary: its finished configurations."""
+    """How far an unfinished sweep got, from its summary: its finished configurations, and the
+    confirmation stage when the whole grid is done but no confirmation has finished yet."""
     grid = data["sweep"]["configurations"]
     done = [c["folder"] for c in data.get("configurations", [])]
     in_grid = sum(f in grid for f in done)
     text = f"{in_grid} of {len(grid)} grid configurations"
     if len(done) > in_grid:
-        text += f" and {len(done) - in_grid} of the confirmation stage"
+        return text + f" and {len(done) - in_grid} of the confirmation stage finished"
+    if in_grid == len(grid) and data["sweep"].get("confirm"):
+        return text + " finished, the confirmation stage on fresh seeds not yet"
     return text + " finished"
 
 

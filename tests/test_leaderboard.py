@@ -96,6 +96,20 @@ def test_the_ranking_is_compared_before_and_after_tuning_run_by_run(tmp_path):
     assert (tmp_path / "out" / "lb.png").exists()
 
 
+def test_progress_names_the_stage_that_remains():
+    """A sweep stopped after its whole grid has its confirmation stage left; the line says so."""
+    def stopped(folders, confirm=True):
+        grid = {"configurations": ["grid/a/x", "grid/a/y"], "confirm": {"seed": 1, "runs": 3} if confirm else None}
+        return {"sweep": grid, "status": "running", "configurations": [{"folder": f} for f in folders]}
+    assert leaderboard.progress(stopped(["grid/a/x"])) == "1 of 2 grid configurations finished"
+    assert (leaderboard.progress(stopped(["grid/a/y", "grid/a/x"]))
+            == "2 of 2 grid configurations finished, the confirmation stage on fresh seeds not yet")
+    assert (leaderboard.progress(stopped(["grid/a/x", "grid/a/y", "confirm/a/x"]))
+            == "2 of 2 grid configurations and 1 of the confirmation stage finished")
+    assert (leaderboard.progress(stopped(["grid/a/x", "grid/a/y"], confirm=False))
+            == "2 of 2 grid configurations finished")
+
+
 def test_rows_on_other_seeds_are_not_paired_and_a_diverged_row_says_so(tmp_path):
     configurations = [config("confirm/a/spec", "A", [0.5, 1.0, 1.5], seed=1),
                       config("confirm/a/alpha_0.1", "A", [0.4, 0.9, 1.4], seed=1),
