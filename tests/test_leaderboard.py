@@ -99,8 +99,8 @@ def test_the_ranking_is_compared_before_and_after_tuning_run_by_run(tmp_path):
 def test_progress_names_the_stage_that_remains():
     """A sweep stopped after its whole grid has its confirmation stage left; the line says so."""
     def stopped(folders, confirm=True):
-        grid = {"configurations": ["grid/a/x", "grid/a/y"], "confirm": {"seed": 1, "runs": 3} if confirm else None}
-        return {"sweep": grid, "status": "running", "configurations": [{"folder": f} for f in folders]}
+        sweep = {"configurations": ["grid/a/x", "grid/a/y"], "confirm": {"seed": 1, "runs": 3} if confirm else None}
+        return {"sweep": sweep, "status": "running", "configurations": [{"folder": f} for f in folders]}
     assert leaderboard.progress(stopped(["grid/a/x"])) == "1 of 2 grid configurations finished"
     assert (leaderboard.progress(stopped(["grid/a/y", "grid/a/x"]))
             == "2 of 2 grid configurations finished, the confirmation stage on fresh seeds not yet")
