@@ -288,7 +288,7 @@ def write(sweeps_dir, results_dir, out) -> pathlib.Path:
     for task, section in sections.items():
         lines += [f"## {_task_title(task)}", ""] + table_lines(section) + [""] + ranking_lines(section) + [""]
     if running:
-        lines += ["In progress (continued with `--resume`): "
+        lines += ["In progress (to continue, rerun with `--resume`): "
                   + ", ".join(f"`{name}` ({how})" for name, how in running), ""]
     if missing:
         lines += ["Not run yet: " + ", ".join(f"`{m}`" for m in missing), ""]

@@ -90,8 +90,8 @@ def test_the_ranking_is_compared_before_and_after_tuning_run_by_run(tmp_path):
     assert "| B | best of 3 (confirmed on fresh seeds) | alpha 0.1 | 3 x 100 (1) | 0.500 [" in text
     assert "| never (0/3 runs) | s |" in text
     assert "Not run yet: `later`\n" in text
-    assert ("In progress (continued with `--resume`): `half` (3 of 3 grid configurations and 1 of the confirmation "
-            "stage finished)\n") in text
+    assert ("In progress (to continue, rerun with `--resume`): `half` (3 of 3 grid configurations and 1 of the "
+            "confirmation stage finished)\n") in text
     assert "| half |" not in text  # an unfinished sweep gives no rows
     assert (tmp_path / "out" / "lb.png").exists()
 

@@ -30,14 +30,15 @@ def test_the_leaderboard_block_names_each_sweep_s_budget_and_a_one_method_task_s
         "- Ranking by mean final distance: A 1 < B 2\n- ... with every tuned method at its best setting: A 1 < B 2\n"
         "- The order survives tuning.\n- A minus B (tuned), run by run: -1\n\n"
         "## navigate/default\n\n- A, best minus spec setting, run by run: -2\n\n"
-        "In progress (continued with `--resume`): `u` (1 of 9 grid configurations finished)\n\nNot run yet: `t`\n")
+        "In progress (to continue, rerun with `--resume`): `u` (1 of 9 grid configurations finished)\n\n"
+        "Not run yet: `t`\n")
     assert readme.leaderboard(tmp_path).splitlines() == [
         "- Sweeps run: `s5k` (30 runs x 5000 episodes per configuration)",
         "- reach/constant: Ranking by mean final distance: A 1 < B 2",
         "- reach/constant: ... with every tuned method at its best setting: A 1 < B 2",
         "- reach/constant: The order survives tuning.",
         "- navigate/default: A, best minus spec setting, run by run: -2",
-        "- In progress (continued with `--resume`): `u` (1 of 9 grid configurations finished)",
+        "- In progress (to continue, rerun with `--resume`): `u` (1 of 9 grid configurations finished)",
         "- Not run yet: `t`"]
 
 
