@@ -7,13 +7,11 @@ tasks, the network, the learners or the runner that moves a result shows here.
 
 The same code gives other bits on another CPU: floating point differs in the last bits between
 machines (seen: the report's machines and an AMD EPYC with AVX2 but no AVX-512, same package
-versions), and so can a MuJoCo release (seen: 4.2.0 moved the navigation's runs, not the
-reaching ones), and a stochastic run diverges from the first flipped sample. So the file holds one
-set per kind of machine (and MuJoCo version) the fingerprints were recorded on, and a run must
-equal one of them; a code change moves every set. A new kind of machine (or MuJoCo) is recorded
-by running the old code there (``git checkout`` the commit that made the report), ``python
-tests/test_golden.py``, which prints this machine's set as JSON, and adding that set under a name
-for the machine.
+versions), and a stochastic run diverges from the first flipped sample. So the file holds one set
+per kind of machine the fingerprints were recorded on, and a run must equal one of them; a code
+change moves every set. A new kind of machine is recorded by running the old code there
+(``git checkout`` the commit that made the report), ``python tests/test_golden.py``, which prints
+this machine's set as JSON, and adding that set under a name for the machine.
 """
 
 import hashlib
