@@ -48,6 +48,10 @@ from snn_arm import model as model_lib
 from snn_arm import suite
 from snn_arm.suite import common, navigate, reach
 
+# The arms' only inputs are their joint targets (rollout resets the others, the target marker's
+# mocap position among them, to the model's: no dynamics depend on it).
+ARM_INPUTS = int(mujoco.mjtState.mjSTATE_CTRL)
+
 
 def available_cores() -> int:
     """The cores this process may run on."""
@@ -80,18 +84,19 @@ class Arms:
 
         self.state = np.tile(self._home, (self.n_arms, 1))
         self.warmstart = np.tile(self._home_warmstart, (self.n_arms, 1))
-        self.ctrl = np.zeros((self.n_arms, m.nu))
         self.end_effector = np.tile(self.home_end_effector, (self.n_arms, 1))
         self.joint_angles = np.tile(self.home_joint_angles, (self.n_arms, 1))
         self.touched = np.zeros(self.n_arms, bool)
-        # Rollout outputs: the state after each substep, the sensors at its start, and (probe)
-        # the sensors at the final state.
+        # Rollout's input: each arm's joint targets, held for every substep; its outputs: the
+        # state after each substep, the sensors at its start, and (probe) the sensors at the
+        # final state.
+        self._control = np.zeros((self.n_arms, self.n_sub_steps, m.nu))
         self._states = np.empty((self.n_arms, self.n_sub_steps, nstate))
         self._sensors = np.empty((self.n_arms, self.n_sub_steps, m.nsensordata))
         self._probe = np.empty((self.n_arms, 1, m.nsensordata))
         # Each arm's rows of the arrays above, as rollout takes them (views, made once).
-        self._arm_views = [(self.state[i:i + 1], self.warmstart[i:i + 1], self._states[i], self._sensors[i],
-                            self.ctrl[i]) for i in range(self.n_arms)]
+        self._arm_views = [(self.state[i:i + 1], self.warmstart[i:i + 1], self._control[i], self._states[i],
+                            self._sensors[i]) for i in range(self.n_arms)]
         self._datas = [mujoco.MjData(m) for _ in range(self.threads)]
         self._rollouts = [mujoco.rollout.Rollout(nthread=0) for _ in range(self.threads)]
         self._pool = (concurrent.futures.ThreadPoolExecutor(self.threads - 1, thread_name_prefix="snn_arm-arms")
@@ -109,7 +114,7 @@ class Arms:
         """Advances the arms (indices) with controls ``ctrl`` (len(arms), nu)."""
         if not len(arms):
             return
-        self.ctrl[arms] = ctrl
+        self._control[arms] = ctrl[:, None]
         chunks = [c for c in np.array_split(arms, self.threads) if len(c)]
         futures = [self._pool.submit(self._advance, k, chunk) for k, chunk in enumerate(chunks[1:], 1)]
         try:
@@ -140,18 +145,17 @@ class Arms:
         """Rolls out ``arms`` one after another on this worker's MjData, then reads the
         sensors at their final states in one more rollout (one step, whose end is not kept)."""
         m, d, rollout = self.model, self._datas[worker], self._rollouts[worker].rollout_.rollout
-        models, datas, inputs, n = [m], [d], common.ROLLOUT_INPUTS, self.n_sub_steps
-        ctrl, warmstart, warnings = d.ctrl, d.qacc_warmstart, d.warning.number
+        models, datas, inputs, n = [m], [d], ARM_INPUTS, self.n_sub_steps
+        warmstart, warnings = d.qacc_warmstart, d.warning.number
         no_warnings = bytes(warnings.nbytes)  # rollout clears the counters at its start
         for i in arms.tolist():
-            state, warmstart_i, states, sensors, ctrl_i = self._arm_views[i]
-            np.copyto(ctrl, ctrl_i)
-            rollout(models, datas, n, inputs, state, warmstart_i, None, states, sensors, None)
+            state, warmstart_i, targets, states, sensors = self._arm_views[i]
+            rollout(models, datas, n, inputs, state, warmstart_i, targets, states, sensors, None)
             if warnings.tobytes() != no_warnings:  # rollout stopped stepping: a diverging simulation
                 names = [name for name, count in zip(mujoco.mjtWarning.__members__, warnings) if count]
                 raise control.PhysicsError(f"arm {i}: MuJoCo warning(s) {', '.join(names)}")
             np.copyto(warmstart_i[0], warmstart)
-        probe = np.empty((len(arms), 1, m.nsensordata))
+        probe = np.empty((len(arms), 1, m.nsensordata))  # position sensors: the step's controls don't matter
         rollout(models * len(arms), datas, 1, inputs, self._states[arms, -1], None, None, None, probe, None)
         self._probe[arms] = probe
 

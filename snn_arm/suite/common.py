@@ -119,7 +119,9 @@ def sensor_address(m: mujoco.MjModel, name: str) -> int | None:
 
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS  # what mujoco.rollout starts from and records
-# Rollout then leaves the user inputs (controls, mocap, applied forces) of the data as they are.
+# Rollout is given the data's user inputs (controls, and the target marker's mocap position),
+# one row per step: given none, it steps with zero controls since MuJoCo 4.2.0 (before, with the
+# data's own), and the arm would stand still; inputs left out of the spec are reset to defaults.
 ROLLOUT_INPUTS = int(mujoco.mjtState.mjSTATE_USER)
 
 
@@ -142,6 +144,7 @@ class Substeps:
         self._start = np.empty((1, mujoco.mj_stateSize(m, STATE)))
         self._warmstart = np.empty((1, m.nv))
         self._sensors = np.empty((0, m.nsensordata))
+        self._inputs = np.empty((0, mujoco.mj_stateSize(m, ROLLOUT_INPUTS)))
         self._qacc_warmstart, self._sensordata = d.qacc_warmstart, d.sensordata
         self._warnings = d.warning.number
         self._no_warnings = bytes(self._warnings.nbytes)
@@ -152,12 +155,15 @@ class Substeps:
         if n:
             if len(self._sensors) < n:
                 self._sensors = np.empty((n, self._sensors.shape[1]))
-            sensors = self._sensors[:n]
+                self._inputs = np.empty((n, self._inputs.shape[1]))
+            sensors, inputs = self._sensors[:n], self._inputs[:n]
+            mujoco.mj_getState(m, d, inputs[0], ROLLOUT_INPUTS)  # the decision's, held for every step
+            inputs[1:] = inputs[0]
             mujoco.mj_getState(m, d, self._start[0], STATE)
             np.copyto(self._warmstart[0], self._qacc_warmstart)
             counts = self._warnings.tobytes()  # rollout clears the counters; the caller compares them
             self._rollout.rollout_.rollout(self._models, self._datas, n, ROLLOUT_INPUTS, self._start,
-                                           self._warmstart, None, None, sensors, None)
+                                           self._warmstart, inputs, None, sensors, None)
             if counts != self._no_warnings:
                 self._warnings += np.frombuffer(counts, self._warnings.dtype)
             touched = sensors[:, sensor]
