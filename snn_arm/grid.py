@@ -1,4 +1,4 @@
-"""Grid worlds for the navigate task (thesis 5.2, SPEC.md §3).
+"""Grid worlds for the navigate task (thesis 5.2; docs/tasks.md, navigate).
 
 A map is ASCII text, one line per row: ``.`` free, ``#`` wall, ``B`` the arm's base,
 ``S`` the end effector's start, ``T`` the target. Row 0 is the +y edge, column 0 the
@@ -18,7 +18,7 @@ import numpy as np
 FREE, WALL, BASE, START, TARGET = ".", "#", "B", "S", "T"
 _ALLOWED = FREE + WALL + BASE + START + TARGET
 
-# The thesis's map (SPEC.md §3): a box of walls open to the +x side around the target.
+# The thesis's map (docs/tasks.md, navigate): a box of walls open to the +x side around the target.
 DEFAULT_MAP = """\
 .....................
 .....................

@@ -1,4 +1,4 @@
-"""The MJCF model of the planar arm (SPEC.md §1), generated for any size and grid map.
+"""The MJCF model of the planar arm (docs/tasks.md, the arm), generated for any size and grid map.
 
 Units: metres for lengths (one link is ``link_length``), radians for joint angles.
 The arm lies in the x-y plane, base at the origin, hinges along z, joint angles relative
@@ -47,8 +47,8 @@ WALL_SENSOR = "wall_contact"
 def joint_ranges(n_links: int, task: str) -> list[tuple[float, float] | None]:
     """Per joint: the (low, high) limit of its angle and target, or None when unlimited.
 
-    reach: every target lies in (-pi, pi] (SPEC.md §2), no limit is needed on the joint.
-    navigate: joints 2..n are limited to [0, pi], the base joint is free (SPEC.md §3).
+    reach: every target lies in (-pi, pi] (docs/tasks.md, reach), no limit is needed on the joint.
+    navigate: joints 2..n are limited to [0, pi], the base joint is free (docs/tasks.md, navigate).
     """
     if task == "reach":
         return [None] * n_links

@@ -1,4 +1,4 @@
-"""Domain ``navigate``: the sequential grid-world task of thesis 5.2 (SPEC.md §3).
+"""Domain ``navigate``: the sequential grid-world task of thesis 5.2 (docs/tasks.md).
 
 The arm starts straight along +x. Each decision adds ``dq = (b1 - b2) * pi/50`` to every
 joint's target (joints 2..n clipped to [0, pi]); the servos follow for ``CONTROL_TIMESTEP``.
@@ -170,7 +170,7 @@ class Navigate(base.Task):
         return 1.0 if self._steps >= self.max_steps else None
 
     def distance_to_target(self, physics=None) -> int:
-        """BFS distance d of the end effector's cell at the last decision (SPEC.md §3);
+        """BFS distance d of the end effector's cell at the last decision (docs/tasks.md);
         after a wall touch, that of the last cell before it."""
         return self._distance
 

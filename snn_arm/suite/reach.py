@@ -1,4 +1,4 @@
-"""Domain ``reach``: the one-step reaching tasks of thesis 5.1 (SPEC.md §2).
+"""Domain ``reach``: the one-step reaching tasks of thesis 5.1 (docs/tasks.md).
 
 One episode is one decision: from the home pose (all q = 0) the action's bits set the
 absolute joint targets, the servos settle, the reward is ``-||EE - target||`` and the
