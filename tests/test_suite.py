@@ -148,7 +148,7 @@ def test_wall_touched_between_two_decisions_ends_the_episode():
     env = suite.load("navigate", "default", task_kwargs={"n_links": n, "grid": walled_map})
     env.reset()
     step = env.step(_base_turn(n))
-    assert step.last() and step.reward == navigate.WALL_REWARD and step.discount == 0.0
+    assert step.last() and step.reward == -10.0 and step.discount == 0.0
     assert env.task.hit_wall
 
 
@@ -159,7 +159,7 @@ def test_leaving_the_map_ends_the_episode():
         step = env.step(_base_turn(2))
         if step.last():
             break
-    assert step.last() and step.reward == navigate.WALL_REWARD and step.discount == 0.0
+    assert step.last() and step.reward == -10.0 and step.discount == 0.0
     assert env.physics.end_effector_position()[1] > 1.5  # above the map's top edge
     assert env.task.grid.cell_of(env.physics.end_effector_position()) is None
 
@@ -253,7 +253,7 @@ def test_navigate_resets_its_flags_every_episode():
     step = env.step(straight_up)
     while not step.last():
         step = env.step(straight_up)
-    assert env.task.hit_wall and step.reward == navigate.WALL_REWARD
+    assert env.task.hit_wall and step.reward == -10.0
     start = env.reset()
     assert not env.task.hit_wall and not env.task.target_hit()
     assert env.task.distance_to_target() == env.task.distances[env.task.grid.cell_of(
@@ -267,19 +267,20 @@ def test_maps_are_solvable_by_a_scripted_planner(task):
     env = suite.load("navigate", task)
     steps = plan_episode(env)
     assert steps[-1].last() and steps[-1].discount == 0.0
-    assert not env.task.hit_wall and all(s.reward != navigate.WALL_REWARD for s in steps[1:])
+    assert not env.task.hit_wall and all(s.reward != -10.0 for s in steps[1:])
     assert env.physics.cell(env.task.grid) == env.task.grid.target
     assert sum(s.reward for s in steps[1:]) == env.task.distances[env.task.grid.start]
 
 
 @pytest.mark.parametrize("task", ["default", "maze"])
 def test_sparse_reward_is_paid_only_at_the_target(task):
+    # Rewards are docs/tasks.md's literals (+10 at the target, -10 at a wall, else 0), not the module's constants.
     # The planner is deterministic: the same decisions as with the distance reward, other rewards.
     dense = plan_episode(suite.load("navigate", task))
     env = suite.load("navigate", f"{task}_sparse")
     sparse = plan_episode(env)
     assert [s.observation["state"] for s in sparse] == [s.observation["state"] for s in dense]
-    assert [s.reward for s in sparse[1:]] == [0.0] * (len(sparse) - 2) + [navigate.TARGET_REWARD]
+    assert [s.reward for s in sparse[1:]] == [0.0] * (len(sparse) - 2) + [10.0]
     assert sparse[-1].last() and sparse[-1].discount == 0.0 and env.task.target_hit()
 
 
@@ -288,14 +289,14 @@ def test_sparse_reward_at_a_wall_and_outside_the_map():
     env = suite.load("navigate", "default", task_kwargs={"n_links": 30, "grid": walled, "reward": "sparse"})
     env.reset()
     step = env.step(_base_turn(30))
-    assert step.last() and step.reward == navigate.WALL_REWARD and env.task.hit_wall
+    assert step.last() and step.reward == -10.0 and env.task.hit_wall
     env = suite.load("navigate", "default_sparse", task_kwargs={"n_links": 2, "grid": ".....\nT.B..\n.....\n"})
     env.reset()
     steps = [env.step(_base_turn(2))]
     while not steps[-1].last() and len(steps) < 30:
         steps.append(env.step(_base_turn(2)))
     assert env.task.grid.cell_of(env.physics.end_effector_position()) is None  # it left the map
-    assert [s.reward for s in steps] == [0.0] * (len(steps) - 1) + [navigate.WALL_REWARD]
+    assert [s.reward for s in steps] == [0.0] * (len(steps) - 1) + [-10.0]
     with pytest.raises(ValueError, match="reward must be one of 'distance', 'sparse', got 'dense'"):
         suite.load("navigate", "maze", task_kwargs={"reward": "dense"})
 
@@ -306,7 +307,7 @@ def test_arm_collision_mode_ends_on_any_link():
     env = suite.load("navigate", "default", task_kwargs={"n_links": 4, "grid": grid, "collision": "arm"})
     env.reset()
     steps = [env.step(_base_turn(4)) for _ in range(3)]
-    assert steps[-1].last() and steps[-1].reward == navigate.WALL_REWARD
+    assert steps[-1].last() and steps[-1].reward == -10.0
     assert env.task.grid.cell_of(env.physics.end_effector_position()) == (0, 8)  # a free cell
     env = suite.load("navigate", "default", task_kwargs={"n_links": 4, "grid": grid})
     env.reset()
@@ -395,7 +396,7 @@ def test_wall_on_the_last_step_still_has_discount_zero():
                                                          "max_steps": 3})
     env.reset()
     steps = [env.step(_base_turn(4)) for _ in range(3)]
-    assert steps[-1].last() and steps[-1].reward == navigate.WALL_REWARD and steps[-1].discount == 0.0
+    assert steps[-1].last() and steps[-1].reward == -10.0 and steps[-1].discount == 0.0
 
 
 def test_max_steps_counts_decisions_whatever_the_substeps():
