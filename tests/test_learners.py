@@ -136,6 +136,27 @@ def test_cma_es_plays_each_candidate_for_one_episode():
     assert learner.weights.shape == network.theta.shape
 
 
+def test_cma_es_weights_are_the_distribution_mean():
+    """docs/learners.md: what CMA-ES reports as its weights is the distribution's mean, not a candidate: all
+    zeros at the start, then pycma's default recombination, the best floor(lambda/2) candidates weighted by
+    ln((lambda + 1) / 2) - ln(rank), normalised (Hansen's CMA-ES tutorial; the mean starts at 0, c_m = 1)."""
+    network = _network()
+    learner = learners.CMAES(network, learners.Softmax(1.0), sigma0=1.0, seed=0)
+    assert network.theta.any() and not learner.weights.any()  # the network plays a candidate, not the mean
+    lam, free = learner.es.popsize, network.synapses()
+    candidates, returns = [], (np.arange(lam) * 7 % lam).astype(float)  # every return distinct, unsorted
+    for episode_return in returns:
+        candidates.append(network.theta[free].copy())
+        learner.act(OBS)
+        learner.observe(episode_return, last=True)
+    mu = lam // 2
+    rank = np.log((lam + 1) / 2) - np.log(np.arange(1, mu + 1))
+    best = np.argsort(-returns)[:mu]
+    expected = np.zeros(network.theta.shape)
+    expected[free] = sum(w * candidates[i] for w, i in zip(rank / rank.sum(), best))
+    assert np.allclose(learner.weights, expected, atol=1e-12)
+
+
 def test_cma_es_is_seeded():
     def run(seed):
         network = _network()
