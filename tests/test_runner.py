@@ -50,6 +50,18 @@ def test_summary_says_what_the_run_files_say(tmp_path):
     assert m["last5_final_distance_mean"] == pytest.approx(np.mean(m["last5_final_distance_per_run"]))
 
 
+def test_first_greedy_hit_is_the_first_evaluation_where_every_episode_hits(tmp_path):
+    """docs/experiments.md: the first evaluation at which the greedy policy hit in *every* evaluation
+    episode; a run whose evaluations only ever partly hit never had one."""
+    spec, _ = run(tmp_path, tiny(runs=2, eval_every=10, eval_episodes=2, methods=tiny()["methods"][:1]), workers=1)
+    for r, rates in enumerate([[0.0, 0.5, 1.0, 0.5], [0.5, 0.5, 0.5, 0.5]]):  # evaluations after 10, 20, 30, 40
+        path = results.run_path(tmp_path, spec.methods[0], r)
+        with np.load(path) as z:
+            arrays = dict(z)
+        np.savez_compressed(path, **{**arrays, "eval_hit_rate": np.array(rates)})
+    assert results.summarise(spec, tmp_path)["methods"]["VF global"]["first_greedy_hit_episode"] == [30, None]
+
+
 def test_navigate_runs_record_steps_and_walls(tmp_path):
     data = dict(domain="navigate", task="default", runs=1, episodes=3, seed=0,
                 task_kwargs={"n_links": 3, "grid": "T......\n.......\n...B...\n", "max_steps": 30},
