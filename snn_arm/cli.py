@@ -135,10 +135,15 @@ def _bench(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from snn_arm import render  # imports no MuJoCo: the command is there even when GL is broken
+    from snn_arm import suite  # loads MuJoCo with rendering disabled if the GL backend is broken (snn_arm.gl)
 
+    tasks = {}  # render's help names the registry's domains and tasks
+    for domain, task in suite.ALL_TASKS:
+        tasks.setdefault(domain, []).append(task)
     parser = argparse.ArgumentParser(
         prog="snn-arm", description="A stochastic spiking network learning to move a MuJoCo arm: run experiment "
                                     "specs, reproduce the report, make figures and videos, measure the physics.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {snn_arm.__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("export-models", help="write the default MJCF models (viewable with python -m mujoco.viewer)")
     p.add_argument("--out", default="models", help="folder to write into (default: models)")
@@ -161,8 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Plays episodes of a task (a random policy, or a trained network from a run .npz) and "
                     "writes a video from the top camera, frames sampled from the physics substeps. "
                     "OpenGL backend: MUJOCO_GL (default egl).")
-    p.add_argument("domain", help="reach or navigate")
-    p.add_argument("task", help="e.g. constant, binary, default, maze")
+    p.add_argument("domain", help=f"one of {', '.join(tasks)}")
+    p.add_argument("task", help="the domain's task; " + "; ".join(f"{d}: {', '.join(t)}" for d, t in tasks.items()))
     p.add_argument("--weights", metavar="FILE", help="a run .npz from snn-arm run; its last snapshot is played "
                                                      "(default: uniformly random bits)")
     p.add_argument("--greedy", action="store_true", help="play the network's greedy policy, not its softmax")
@@ -171,9 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=positive(int), default=1, help="episodes to play (default: 1)")
     p.add_argument("--out", help="video file, .mp4 or .gif (default: renders/<domain>_<task>.mp4)")
     p.add_argument("--size", type=_size, default=render.DEFAULT_SIZE, metavar="WxH",
-                   help="frame size in pixels (default: 480x480)")
+                   help="frame size in pixels (default: {}x{})".format(*render.DEFAULT_SIZE))
     p.add_argument("--fps", type=positive(float), default=render.DEFAULT_FPS,
-                   help="frames per second (default: 30)")
+                   help=f"frames per second (default: {render.DEFAULT_FPS:g})")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seeds the task and the policy (default: 0)")
     p.set_defaults(func=render.run)
 
@@ -214,12 +219,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="renders/sweeps",
                    help="folder holding one results folder per sweep, named after it (default: renders/sweeps, the "
                         "committed summaries)")
-    p.add_argument("--out", default="renders/leaderboard.md",
-                   help="markdown file to write; its figure goes beside it (default: renders/leaderboard.md)")
+    p.add_argument("--out", default="results/leaderboard.md",
+                   help="markdown file to write; its figure goes beside it (default: results/leaderboard.md; "
+                        "--out renders/leaderboard.md updates the committed page)")
     p.set_defaults(func=_leaderboard)
 
     p = sub.add_parser("bench", help="measure settling, env.step against raw mj_step, learner and render cost")
-    p.add_argument("--decisions", type=positive(int), default=5000, help="decisions per throughput measurement")
+    p.add_argument("--decisions", type=positive(int), default=5000,
+                   help="decisions per throughput measurement (default: %(default)s)")
     p.add_argument("--results", help="also report the wall time of a reproduction in this folder")
     p.add_argument("--json", metavar="PATH", help="also write every measurement to this JSON file")
     p.set_defaults(func=_bench)

@@ -7,7 +7,7 @@ import pathlib
 
 import pytest
 
-from snn_arm import leaderboard
+from snn_arm import cli, leaderboard
 
 
 def config(folder, method, values, seed=1, hit_rate=None, greedy=None, first=None, status="done", params=None):
@@ -137,7 +137,21 @@ def test_the_committed_leaderboard_is_what_its_committed_summaries_give(tmp_path
     monkeypatch.chdir(root)  # the page names the folders as given, relative to the repository
     out = leaderboard.write("tasks/sweeps", "renders/sweeps", tmp_path / "leaderboard.md")
     made = out.read_text().replace(str(out), "renders/leaderboard.md")
-    assert made == (root / "renders" / "leaderboard.md").read_text(), "rebuild it with `snn-arm leaderboard`"
+    assert made == (root / "renders" / "leaderboard.md").read_text(), \
+        "rebuild it with `snn-arm leaderboard --out renders/leaderboard.md`"
+
+
+def test_the_command_writes_the_committed_page_only_when_asked(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    page(tmp_path, [summary("s", [config("grid/a/spec", "A", [1.0, 2.0])],
+                            {"A": {"tuned": False, "spec": "grid/a/spec", "best": None}})])
+    (tmp_path / "renders").mkdir()
+    (tmp_path / "renders" / "leaderboard.md").write_text("committed")
+    assert cli.main(["leaderboard", "--sweeps", "sweeps", "--results", "res"]) == 0
+    assert (tmp_path / "renders" / "leaderboard.md").read_text() == "committed"
+    assert (tmp_path / "results" / "leaderboard.md").read_text().startswith("# snn-arm leaderboard")
+    assert cli.main(["leaderboard", "--sweeps", "sweeps", "--results", "res", "--out", "renders/leaderboard.md"]) == 0
+    assert (tmp_path / "renders" / "leaderboard.md").read_text().startswith("# snn-arm leaderboard")
 
 
 def test_sweeps_of_one_task_at_other_budgets_are_ranked_apart(tmp_path):
