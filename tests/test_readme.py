@@ -1,10 +1,12 @@
-"""The README's result tables say what the committed result files say."""
+"""The README's result tables say what the committed result files say; its command table, what the CLI takes."""
 
+import argparse
 import pathlib
+import re
 
 import pytest
 
-from snn_arm import readme
+from snn_arm import cli, readme
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -51,3 +53,19 @@ def test_a_claim_about_one_spec_says_how_many_runs_it_rests_on(tmp_path):
         '{"claim": "about two specs", "verdict": "**met**", "evidence": "e"}]}}')
     assert readme.beyond_claims(tmp_path).splitlines()[-2:] == [
         "| s: Goal | **not reached** | 5 runs x 1000 episodes: best 5% |", "| about two specs | **met** | e |"]
+
+
+def test_the_command_table_lists_every_command_and_flag():
+    rows = dict(re.findall(r"^\| `snn-arm ([\w-]+)(.*?)` \|", (ROOT / "README.md").read_text(), re.M))
+    parser = cli.build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    assert sorted(rows) == sorted(commands)
+    for name, command in commands.items():
+        for flag in (f for a in command._actions for f in a.option_strings if f not in ("-h", "--help")):
+            assert re.search(re.escape(flag) + r"(?![\w-])", rows[name]), f"README's table lacks snn-arm {name} {flag}"
+
+
+def test_the_readme_and_the_sweeps_page_install_ray_alike():
+    install = re.compile(r"pip install [^\n`&]*\[ray\][^\s`]*")
+    assert set(install.findall((ROOT / "README.md").read_text())) == \
+        set(install.findall((ROOT / "docs" / "sweeps.md").read_text())) != set()
