@@ -43,10 +43,19 @@ def flatten(tree: dict, prefix: str = "") -> dict[str, np.ndarray]:
     """{"a": {"b": x}} -> {"a/b": x}: nested dicts of arrays as one flat npz namespace."""
     flat = {}
     for key, value in tree.items():
+        if not isinstance(key, str) or not key or "/" in key:
+            raise ValueError(f"{prefix}{key!r}: a checkpoint's keys are non-empty strings without '/'")
         if isinstance(value, dict):
             flat.update(flatten(value, f"{prefix}{key}/"))
-        else:
-            flat[f"{prefix}{key}"] = np.asarray(value)
+            continue
+        try:
+            array = np.asarray(value)
+        except ValueError as error:  # a ragged list
+            raise ValueError(f"{prefix}{key}: not an array ({error})") from None
+        if array.dtype.hasobject:  # np.savez would pickle it
+            raise ValueError(f"{prefix}{key}: a {type(value).__name__} is not data; a checkpoint holds arrays, "
+                             "numbers, strings and nested dicts or lists of them")
+        flat[f"{prefix}{key}"] = array
     return flat
 
 

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 import snn_arm
-from snn_arm import checkpoint, files, results
+from snn_arm import checkpoint, files, learners, results
 from snn_arm.results import Diverged  # noqa: F401 - raised by run_spec, through results.summarise
 from snn_arm.spec import Spec, make_env, make_learner, run_seeds
 
@@ -34,6 +34,11 @@ CHECK_SECONDS = 0.2  # how often a job looks for a stop request (and a dead main
 
 class Interrupted(Exception):
     """The invocation was asked to stop; finished runs and checkpoints are kept."""
+
+
+class LearnerFailed(ValueError):
+    """A run stopped because its learner (or its task) raised mid-run; the message names the learner,
+    its package and the run. Its last checkpoint and every other run's files are kept."""
 
 
 def play_episode(env, act, observe=None, first=None) -> dict:
@@ -138,7 +143,7 @@ class Job:
         if n in SNAPSHOT_EPISODES or n == spec.episodes:
             self.snapshots[n] = self.learner.weights.copy()
         if n % spec.eval_every == 0 or n == spec.episodes:
-            greedy = self.learner.network.policy(self.learner.weights, self.eval_rng)
+            greedy = learners.greedy_policy(self.learner, self.eval_rng)
             outcomes = [play_episode(self.eval_env, greedy) for _ in range(spec.eval_episodes)]
             self.evals.append((n, np.mean([o["final_distance"] for o in outcomes]),
                                np.mean([o["hit"] for o in outcomes])))
@@ -148,6 +153,14 @@ class Job:
             self._finish()
             return "done"
         return None
+
+    def failed(self, error: Exception) -> Exception:
+        """What to raise for ``error`` raised mid-run: a file system error as it is, else one line
+        naming the method, run, episode and learner (a plug-in's bug must not read as snn-arm's)."""
+        if isinstance(error, (OSError, Interrupted, LearnerFailed)):
+            return error
+        return LearnerFailed(f"{self.method.name} run {self.run} failed after {self.episode} episodes: learner "
+                             f"{learners.describe(self.method.learner)} raised {type(error).__name__}: {error}")
 
     def report_progress(self, progress) -> None:
         progress(self.episode - self.reported)
@@ -159,6 +172,10 @@ class Job:
 
     def save_checkpoint(self) -> None:
         snapshots = self.snapshots
+        try:
+            state = learners.data_state(self.learner)
+        except Exception as error:  # noqa: BLE001 - named by self.failed
+            raise self.failed(error) from error
         checkpoint.save(self.ckpt, {
             "episode": np.array(self.episode), "elapsed": np.array(self.elapsed), "log": self.log,
             "evals": np.array(self.evals, float).reshape(-1, 3),
@@ -166,7 +183,7 @@ class Job:
             "snapshots": {str(k): snapshots[k] for k in sorted(snapshots)},
             "env_random": checkpoint.random_state(self.task_random),
             "eval_random": checkpoint.random_state(self.eval_env.task.random),
-            "eval_rng": checkpoint.generator_state(self.eval_rng), "learner": self.learner.state()})
+            "eval_rng": checkpoint.generator_state(self.eval_rng), "learner": state})
 
     def _finish(self) -> None:
         evals, snapshots, network = self.evals, self.snapshots, self.learner.network
@@ -241,12 +258,15 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
     job = Job.open(spec, method_index, run, out, env.task.random)
     clock = _Clock()
     while True:
-        with np.errstate(over="ignore", invalid="ignore"):  # a diverging learner is caught by name
-            result = play_episode(env, job.learner.act, job.learner.observe)
-        now = time.perf_counter()
-        job.spent(now - job.began)
-        job.began = now
-        status = job.record(result, progress)
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):  # a diverging learner is caught by name
+                result = play_episode(env, job.learner.act, job.learner.observe)
+            now = time.perf_counter()
+            job.spent(now - job.began)
+            job.began = now
+            status = job.record(result, progress)
+        except Exception as error:  # noqa: BLE001 - named by job.failed
+            raise job.failed(error) from error
         if status is not None:
             return status
         if clock.check_due(now):
@@ -290,12 +310,18 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
                 totals[starting], steps[starting], needs_reset[starting] = 0.0, 0, False
             live = np.flatnonzero(active)
             for i in live:
-                actions[i] = group[i].learner.act(arms.observation(i))
+                try:
+                    actions[i] = group[i].learner.act(arms.observation(i))
+                except Exception as error:  # noqa: BLE001 - named by job.failed
+                    raise group[i].failed(error) from error
             with np.errstate(over="ignore", invalid="ignore"):
                 step = arms.step(actions, active)
                 for i in live:
                     last = bool(step.terminated[i] or step.truncated[i])
-                    group[i].learner.observe(step.reward[i], last)
+                    try:
+                        group[i].learner.observe(step.reward[i], last)
+                    except Exception as error:  # noqa: BLE001 - named by job.failed
+                        raise group[i].failed(error) from error
                     totals[i] += step.reward[i]
                     steps[i] += 1
                     needs_reset[i] = last
@@ -305,9 +331,11 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
             began = now
             for i in live[needs_reset[live]]:  # the jobs at an episode boundary
                 job = group[i]
-                status = job.record({"return": totals[i], "final_distance": step.distance[i],
-                                     "hit": bool(step.hit[i]), "steps": int(steps[i]), "wall_hit": bool(step.wall[i])},
-                                    progress)
+                try:
+                    status = job.record({"return": totals[i], "final_distance": step.distance[i], "hit": bool(
+                        step.hit[i]), "steps": int(steps[i]), "wall_hit": bool(step.wall[i])}, progress)
+                except Exception as error:  # noqa: BLE001 - named by job.failed
+                    raise job.failed(error) from error
                 if status is None and (stopping or checkpoint_due[i]):
                     job.save_checkpoint()
                     checkpoint_due[i] = False

@@ -123,14 +123,15 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
 
 
 def _method(m, where: str) -> Method:
-    """One [[methods]] table: a name, a learner of ``learners.LEARNERS`` and its hyperparameters,
+    """One [[methods]] table: a name, a learner of ``learners.available()`` and its hyperparameters,
     stored resolved (the learner's defaults for what the spec leaves out)."""
     if not isinstance(m, dict):
         raise SpecError(f"{where}: must be a table with a learner and its hyperparameters")
     learner = m.get("learner")
-    if learner not in learners_lib.LEARNERS:
-        raise SpecError(f"{where}.learner: unknown learner {learner!r}; valid learners: "
-                        f"{', '.join(learners_lib.LEARNERS)}")
+    try:
+        learners_lib.learner_class(learner)  # an installed learner (built-in or plug-in), or one line why not
+    except ValueError as error:
+        raise SpecError(f"{where}.learner: {error}") from None
     name = m.get("name", learner)
     if not isinstance(name, str) or not Method(name, learner, {}).slug:
         raise SpecError(f"{where}.name: must be a string with a letter or digit (it names the method's folder), "

@@ -224,7 +224,6 @@ def test_hidden_on_a_learner_that_cannot_use_it_names_the_field(monkeypatch):
         PARAMS = {k: v for k, v in learners.VFGlobal.PARAMS.items() if k != "hidden"}
 
     monkeypatch.setitem(learners.REGISTRY, "two_layer_only", TwoLayerOnly)
-    monkeypatch.setattr(spec_lib.learners_lib, "LEARNERS", tuple(learners.REGISTRY))
     with pytest.raises(spec_lib.SpecError, match=r"methods\[0\].hidden: two_layer_only does not use hidden"):
         spec_lib.parse_spec(_tiny([{"learner": "two_layer_only", "hidden": 2}]))
 
