@@ -133,6 +133,62 @@ def _bench(args) -> int:
     return bench.run(args)
 
 
+# --- learners: every installed one, and a smoke run of one against the contract (docs/learners.md) ---
+
+def _learners(args) -> int:
+    from snn_arm import learners
+    from snn_arm.learners import params as P
+    from snn_arm.learners import plugins
+
+    broken = False
+    for name, entry in plugins.entries().items():
+        try:
+            cls = learners.learner_class(name)
+        except ValueError as error:  # listed all the same, with why it cannot be used
+            print(f"{name}  ({entry.origin}): cannot be used: {error}")
+            broken = True
+            continue
+        print(f"{name}  ({entry.origin}, {entry.value})")
+        for key, param in cls.PARAMS.items():
+            default = {id(P.REQUIRED): "required", id(P.OPTIONAL): "absent"}.get(id(param.default), repr(param.default))
+            print(f"    {key:14s} {default:10s} {param.help}")
+    return 1 if broken else 0
+
+
+def _param(text):
+    """KEY=VALUE, the value in TOML (as a spec writes it): alpha=0.1, options={CMA_diagonal=true}."""
+    import tomllib
+
+    key, sep, value = text.partition("=")
+    try:
+        if not sep or not key.strip().isidentifier():
+            raise ValueError("not KEY=VALUE")
+        return key.strip(), tomllib.loads(f"v = {value}")["v"]
+    except (ValueError, tomllib.TOMLDecodeError) as error:
+        raise argparse.ArgumentTypeError(f"must be KEY=VALUE with a TOML value (alpha=0.1), got {text!r} "
+                                         f"({error})") from None
+
+
+def _check_learner(args) -> int:
+    from snn_arm import check_learner
+
+    return check_learner.run(args.name, dict(args.param or []), episodes=args.episodes)
+
+
+def _add_learner_commands(sub) -> None:
+    p = sub.add_parser("learners", help="list every learner, built-in or from an installed package, with its "
+                                        "hyperparameters (default, meaning)")
+    p.set_defaults(func=_learners)
+    p = sub.add_parser("check-learner", help="a short run of a learner on a small task: does it follow the contract "
+                                             "of docs/learners.md?")
+    p.add_argument("name", help="a learner's name, as a spec gives it (see snn-arm learners)")
+    p.add_argument("--param", type=_param, action="append", metavar="KEY=VALUE",
+                   help="a hyperparameter, the value in TOML (repeatable; default: the learner's defaults)")
+    p.add_argument("--episodes", type=positive(int), default=30,
+                   help="learning episodes before the checks of state and restore (default: %(default)s)")
+    p.set_defaults(func=_check_learner)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from snn_arm import render  # imports no MuJoCo: the command is there even when GL is broken
     from snn_arm import suite  # loads MuJoCo with rendering disabled if the GL backend is broken (snn_arm.gl)
@@ -230,6 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", help="also report the wall time of a reproduction in this folder")
     p.add_argument("--json", metavar="PATH", help="also write every measurement to this JSON file")
     p.set_defaults(func=_bench)
+    _add_learner_commands(sub)
     return parser
 
 
