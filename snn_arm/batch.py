@@ -333,8 +333,9 @@ class Batch:
             raise ValueError(f"actions must have shape {(self.n_arms, self._n_bits)} (one row of bits per arm), "
                              f"got {bits.shape}")
         bits = bits[arms]
-        if not ((bits == 0) | (bits == 1)).all():
-            raise ValueError(f"actions must be 0 or 1, got {np.unique(bits[(bits != 0) & (bits != 1)])[:5].tolist()}")
+        if not common.are_bits(bits):
+            bad = bits[(bits != 0) & (bits != 1)] if bits.dtype.kind in "biuf" else bits.reshape(-1)
+            raise ValueError(f"actions must be 0 or 1 (real numbers), got {np.unique(bad)[:5].tolist()} ({bits.dtype})")
         if self._needs_reset[arms].any():
             raise RuntimeError(f"arms {arms[self._needs_reset[arms]].tolist()} must be reset before they step "
                                "(their episode is over or never began)")

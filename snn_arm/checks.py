@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 
 
 def number(value, field: str, low=None, low_open: bool = False, high=None, integer: bool = False):
@@ -19,3 +20,27 @@ def number(value, field: str, low=None, low_open: bool = False, high=None, integ
     if high is not None and value > high:
         raise ValueError(f"{field}: must be <= {high}, got {value!r}")
     return value
+
+
+# What this machine can hold: every estimate made before work (a network's weights, a sweep's
+# configurations, a leaderboard's resamples) is compared with it, so that an input too large to run
+# is refused in one line instead of hanging or ending in a MemoryError.
+MEMORY = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")  # bytes
+# One episode takes at least this on one core (the fastest task, reach/constant with one link:
+# 1.7e-4 s measured), so a run of MAX_RUN_EPISODES takes over a day; more is a typo, not an experiment.
+EPISODE_SECONDS = 1e-4
+MAX_RUN_EPISODES = 10**9
+
+
+def fits_memory(n_bytes, field: str, what: str, allowed: str) -> None:
+    """ValueError naming ``field`` when ``what`` would take more than half of this machine's memory."""
+    if n_bytes > MEMORY / 2:
+        raise ValueError(f"{field}: {what} would take {n_bytes / 2**30:.3g} GiB, more than half of this machine's "
+                         f"{MEMORY / 2**30:.3g} GiB; {allowed}")
+
+
+def fits_time(episodes, field: str, what: str, allowed: str) -> None:
+    """ValueError naming ``field`` when one run would play more than ``MAX_RUN_EPISODES`` episodes."""
+    if episodes > MAX_RUN_EPISODES:
+        raise ValueError(f"{field}: {what} would play {episodes:.3g} episodes, more than {MAX_RUN_EPISODES:.0e} (at "
+                         f"least {episodes * EPISODE_SECONDS / 86400:.3g} days of one core); {allowed}")

@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import pathlib
 import re
+import shlex
 
 import numpy as np
 
 from snn_arm import files, stats
 from snn_arm.report.thesis import HIT_CONSTANTLY
-from snn_arm.sweep import METRICS, SUMMARY_FILE
+from snn_arm import spec as spec_lib
+from snn_arm.sweep import METRICS, SUMMARY_FILE, read_summary
 
 FIGURE_SUFFIX = ".png"
 
@@ -42,8 +44,10 @@ def load(sweeps_dir, results_dir) -> tuple[list[dict], list[str], list[tuple[str
         raise FileNotFoundError(f"no sweep files in {sweeps_dir}: run from the repository root or pass --sweeps")
     found, missing, running = [], [], []
     for path in paths:
+        if not spec_lib.FILE_NAME.fullmatch(path.stem):
+            raise ValueError(f"{path}: a sweep's name (its file's name) must be letters, digits, '_', '.' or '-'")
         summary = pathlib.Path(results_dir) / path.stem / SUMMARY_FILE
-        data = files.read_json(summary, "sweep summary") if summary.exists() else None
+        data = read_summary(summary, path.stem) if summary.exists() else None
         if data is None:
             missing.append(path.stem)
         elif data.get("status") != "finished":
@@ -218,17 +222,24 @@ def _task_title(section_key) -> str:
     return f"{domain}/{name}" + ("" if kwargs == "[]" else f" ({kwargs})") + f", {episodes} episodes"
 
 
+def cell(text) -> str:
+    """Text from a file as one markdown table cell: never markup (HTML, a cell break, a new line)."""
+    text = str(text).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return re.sub(r"\s+", " ", text.replace("|", "\\|").replace("`", "\\`"))
+
+
 def table_lines(section: list[dict]) -> list[str]:
     metric = section[0]["metric"]
     lines = [f"| method | setting | hyperparameters | runs x episodes (seed) | {metric.replace('_', ' ')} [95 % CI] | "
              "success [95 % CI] | median first greedy hit | sweep |", "|---|---|---|---|---|---|---|---|"]
     for r in section:
-        head = f"| {r['method']} | {_role_text(r)} | {r['params']} | {r['runs']} x {r['episodes']} ({r['seed']}) |"
+        head = (f"| {cell(r['method'])} | {_role_text(r)} | {cell(r['params'])} | {r['runs']} x {r['episodes']} "
+                f"({r['seed']}) |")
         if r["status"] != "done":
-            lines.append(f"{head} diverged in {r['diverged']} of {r['runs']} runs | - | - | {r['sweep']} |")
+            lines.append(f"{head} diverged in {r['diverged']} of {r['runs']} runs | - | - | {cell(r['sweep'])} |")
             continue
         lines.append(f"{head} {stats.fmt_ci(*r['mean_ci'])} | {r['success']}/{r['runs']} = "
-                     f"{stats.fmt_ci(*r['success_ci'], percent=True)} | {_fmt_first_hit(r)} | {r['sweep']} |")
+                     f"{stats.fmt_ci(*r['success_ci'], percent=True)} | {_fmt_first_hit(r)} | {cell(r['sweep'])} |")
     return lines
 
 
@@ -293,8 +304,10 @@ def write(sweeps_dir, results_dir, out) -> pathlib.Path:
     if missing:
         lines += ["Not run yet: " + ", ".join(f"`{m}`" for m in missing), ""]
     lines += ["Made by:", "", "```sh"]
-    lines += [f"snn-arm sweep {sweeps_dir}/{s['sweep']['name']}.toml --out {results_dir}/{s['sweep']['name']}"
-              for s in summaries]
-    lines += [f"snn-arm leaderboard --sweeps {sweeps_dir} --results {results_dir} --out {out}", "```", ""]
+    q = shlex.quote  # shell words, whatever the folders are called
+    lines += [f"snn-arm sweep {q(f'{sweeps_dir}/{name}.toml')} --out {q(f'{results_dir}/{name}')}"
+              for name in (s["sweep"]["name"] for s in summaries)]
+    lines += [f"snn-arm leaderboard --sweeps {q(str(sweeps_dir))} --results {q(str(results_dir))} --out {q(str(out))}",
+              "```", ""]
     files.atomic_write(out, lambda f: f.write("\n".join(lines).encode()))
     return out

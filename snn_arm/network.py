@@ -23,6 +23,7 @@ synapses (always 0). With H = 0 the blocks reduce to today's state x action matr
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -74,12 +75,40 @@ def _integer_bounds(spec, what):
     return int(low[0]), int(high[0])
 
 
+# Copies of theta a run holds at once: the weights, a learner's traces or gradient of the same
+# shape, and the run file's snapshots (five at most) with the array being written.
+RUN_COPIES = 8
+
+
+def _neurons(spec) -> int:
+    low, high = _integer_bounds(spec, spec.name)
+    return int(np.prod(spec.shape, dtype=np.int64)) * (high - low + 1)
+
+
+def _check_size(observation_spec, action_spec, hidden: int) -> None:
+    """Before any population is made: ValueError when a run's copies of theta would not fit in memory,
+    naming ``hidden`` (and how many fit) when the network without a hidden layer would."""
+    n_state = sum(_neurons(s) for s in observation_spec.values() if np.issubdtype(s.dtype, np.integer))
+    n_action, h = _neurons(action_spec), HIDDEN_POPULATION_SIZE * hidden
+    entries = checks.MEMORY / 2 / (RUN_COPIES * 8)  # the weights that fit
+    what = f"a network of ({n_state} state + {h} hidden) x ({h} hidden + {n_action} action) weights, {RUN_COPIES} copies"
+    if hidden and n_state * n_action <= entries:
+        # (n_state + h) (h + n_action) <= entries, solved for h
+        most = (math.sqrt((n_state - n_action) ** 2 + 4 * entries) - n_state - n_action) / 2
+        allowed = f"allowed: at most {int(most) // HIDDEN_POPULATION_SIZE} hidden populations for this task"
+        checks.fits_memory(RUN_COPIES * 8 * (n_state + h) * (h + n_action), "hidden", what, allowed)
+    checks.fits_memory(RUN_COPIES * 8 * (n_state + h) * (h + n_action), "the task", what,
+                       "allowed: a task with fewer state or action bits")
+
+
 class Network:
     """State populations (-> hidden binary populations) -> winner-take-all action populations;
     all weights start at 0."""
 
     def __init__(self, observation_spec, action_spec, hidden: int = 0):
         self.observation_spec, self.action_spec = observation_spec, action_spec
+        hidden = int(checks.number(hidden, "hidden", low=0, integer=True))
+        _check_size(observation_spec, action_spec, hidden)
         self.state_populations: list[Population] = []
         self._state_entries = []  # (key, first neuron of each element, lowest value)
         start = 0
@@ -108,7 +137,7 @@ class Network:
         self.n_action = self.n_populations * self.population_size
         self._first_action_neuron = self.population_size * np.arange(self.n_populations)
 
-        self.hidden = int(checks.number(hidden, "hidden", low=0, integer=True))
+        self.hidden = hidden
         self.hidden_populations = [Population(f"hidden[{p}]", p * HIDDEN_POPULATION_SIZE, HIDDEN_POPULATION_SIZE)
                                    for p in range(self.hidden)]
         self.n_hidden = self.hidden * HIDDEN_POPULATION_SIZE

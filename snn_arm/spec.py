@@ -22,6 +22,9 @@ from snn_arm import checks, suite
 from snn_arm import learners as learners_lib
 from snn_arm import network as net
 
+# Names from files end up in folder names, messages, markdown tables and shell lines: plain text only.
+FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")          # a spec's or sweep's name (its file's stem)
+METHOD_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.,+()-]*")   # e.g. "VF global, hidden 8 (thesis)"
 _SPEC_KEYS = {"title", "figure", "domain", "task", "task_kwargs", "runs", "episodes", "seed", "eval_every",
               "eval_episodes", "methods"}
 
@@ -59,11 +62,30 @@ class Spec:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Spec":
-        return cls(**{**d, "methods": tuple(Method(**m) for m in d["methods"])})
+        """A spec as ``to_dict`` stored it (spec.json, results.json), checked field by field as a spec file is."""
+        if not (isinstance(d, dict) and isinstance(d.get("methods"), list)
+                and all(isinstance(m, dict) and isinstance(m.get("params"), dict) for m in d["methods"])):
+            raise StoredSpecError("must be a table of spec fields whose methods are tables of name, learner, params")
+        data = {key: value for key, value in d.items() if key != "name"}
+        data["methods"] = [{"name": m.get("name"), "learner": m.get("learner"), **m["params"]} for m in d["methods"]]
+        try:
+            return parse_spec(data, name=d.get("name", "spec"))
+        except SpecError as error:
+            raise StoredSpecError(str(error)) from None
 
 
 class SpecError(ValueError):
     """A spec field is wrong; the message names the field."""
+
+
+class StoredSpecError(SpecError, TypeError):
+    """A stored spec that ``parse_spec`` refuses; also a TypeError, which readers of result files
+    catch to name the file."""
+
+
+def n_evals(episodes: int, eval_every: int) -> int:
+    """The greedy evaluations of a run: after every ``eval_every`` episodes and after the last."""
+    return episodes // eval_every + (episodes % eval_every != 0)
 
 
 def _number(value, field, **bounds):
@@ -75,6 +97,8 @@ def _number(value, field, **bounds):
 
 def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=None) -> Spec:
     """Checks a spec (as loaded from TOML) field by field; overrides win over the file."""
+    if not (isinstance(name, str) and FILE_NAME.fullmatch(name)):
+        raise SpecError(f"{name!r}: a spec's name (its file's name) must be letters, digits, '_', '.' or '-'")
     unknown = set(data) - _SPEC_KEYS
     if unknown:
         raise SpecError(f"unknown field {sorted(unknown)[0]!r}; valid fields: {', '.join(sorted(_SPEC_KEYS))}")
@@ -94,12 +118,19 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
     eval_every = _number(data.get("eval_every", max(1, episodes // 100)), "eval_every", low=1, integer=True)
     default_eval = 1 if data["domain"] == "navigate" or data["task"] == "constant" else 10
     eval_episodes = _number(data.get("eval_episodes", default_eval), "eval_episodes", low=1, integer=True)
+    evals = n_evals(episodes, eval_every)
+    try:
+        checks.fits_time(episodes, "episodes", "one run", "allowed: fewer episodes")
+        checks.fits_time(episodes + evals * eval_episodes, "eval_episodes", f"one run ({episodes} episodes and {evals} "
+                         f"evaluations of {eval_episodes})", "allowed: fewer eval_episodes or a larger eval_every")
+    except ValueError as error:
+        raise SpecError(str(error)) from None
     task_kwargs = data.get("task_kwargs", {})
     if not isinstance(task_kwargs, dict) or "random" in task_kwargs:
         raise SpecError("task_kwargs: must be a table without 'random' (the runner seeds the task)")
     if not isinstance(data["methods"], list) or not data["methods"]:
         raise SpecError("methods: must be a non-empty list of [[methods]] tables")
-    methods = [_method(m, f"methods[{k}]") for k, m in enumerate(data["methods"])]
+    methods = [_method(m, f"methods[{k}]", episodes) for k, m in enumerate(data["methods"])]
     slugs = [m.slug for m in methods]
     if len(set(slugs)) != len(slugs):
         raise SpecError("methods: names must differ (after lower-casing and dropping punctuation)")
@@ -118,11 +149,12 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
         try:
             make_learner(method, env, 0)
         except ValueError as error:
-            raise SpecError(f"methods[{k}]: {error}") from None
+            field = "." if str(error).startswith("hidden:") else ": "  # the network's size check names hidden
+            raise SpecError(f"methods[{k}]{field}{error}") from None
     return spec
 
 
-def _method(m, where: str) -> Method:
+def _method(m, where: str, episodes: int) -> Method:
     """One [[methods]] table: a name, a learner of ``learners.available()`` and its hyperparameters,
     stored resolved (the learner's defaults for what the spec leaves out)."""
     if not isinstance(m, dict):
@@ -133,15 +165,23 @@ def _method(m, where: str) -> Method:
     except ValueError as error:
         raise SpecError(f"{where}.learner: {error}") from None
     name = m.get("name", learner)
-    if not isinstance(name, str) or not Method(name, learner, {}).slug:
-        raise SpecError(f"{where}.name: must be a string with a letter or digit (it names the method's folder), "
-                        f"got {name!r}")
+    if not isinstance(name, str) or not METHOD_NAME.fullmatch(name):
+        raise SpecError(f"{where}.name: must be a string with a letter or digit first, then only letters, digits, "
+                        f"spaces or _ . , + ( ) - (it names the method's folder and rows), got {name!r}")
     params = {key: value for key, value in m.items() if key not in ("name", "learner")}
     try:
         params = learners_lib.resolve(learner, params, where)
+        check_schedule(params, episodes, where)
     except ValueError as error:
         raise SpecError(str(error)) from None
     return Method(name, learner, params)
+
+
+def check_schedule(params: dict, episodes: int, where: str) -> None:
+    """A beta schedule (``beta_ramp``) ends within the run's episodes: ValueError naming the field."""
+    ramp = params.get("beta_ramp")
+    if ramp is not None and ramp[1] > episodes:
+        raise ValueError(f"{where}.beta_ramp[1]: the ramp must end within the run's {episodes} episodes, got {ramp[1]}")
 
 
 def load_spec(path, **overrides) -> Spec:
@@ -149,9 +189,9 @@ def load_spec(path, **overrides) -> Spec:
     if not path.exists():
         raise FileNotFoundError(f"no spec file {path}")
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as error:
-        raise SpecError(f"{path}: not valid TOML: {error}") from None
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise SpecError(f"{path}: not valid TOML (UTF-8 text): {error}") from None
     return parse_spec(data, name=path.stem, **overrides)
 
 

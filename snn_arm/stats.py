@@ -29,7 +29,11 @@ def bootstrap_ci(values, level: float = LEVEL, resamples: int = RESAMPLES, seed:
     if x.size == 1:
         return float(x[0]), float(x[0]), float(x[0])
     rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, x.size, (resamples, x.size))].mean(axis=1)
+    # Resampled in chunks of about a million values, so that memory stays small however many runs;
+    # the generator draws the same numbers as in one call.
+    rows = max(1, 2**20 // x.size)
+    means = np.concatenate([x[rng.integers(0, x.size, (min(rows, resamples - i), x.size))].mean(axis=1)
+                            for i in range(0, resamples, rows)])
     tail = (1 - level) / 2
     low, high = np.quantile(means, [tail, 1 - tail])
     return float(x.mean()), float(low), float(high)

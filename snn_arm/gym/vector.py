@@ -31,7 +31,7 @@ class ArmVectorEnv(VectorEnv):
                  threads: int | None = None, render_mode: str | None = None, **task_kwargs):
         if render_mode is not None:
             raise ValueError("the batched vector env does not render; use vectorization_mode='sync' to render")
-        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+        if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if "random" in task_kwargs:
             raise ValueError("random is not a task_kwargs key here: seed the arms with envs.reset(seed=...)")

@@ -60,8 +60,8 @@ class CMAES:
 
     PARAMS = {
         "beta": P.beta(1.0),
-        "sigma0": P.Param(1.0, lambda v, f: checks.number(v, f, low=0, low_open=True),
-                          "initial step size, > 0 (Decision: the thesis gives none)"),
+        "sigma0": P.Param(1.0, lambda v, f: checks.number(P.weight(v, f), f, low=0, low_open=True),
+                          f"initial step size, in (0, {P.MAX_WEIGHT:g}] (Decision: the thesis gives none)"),
         "options": P.Param(P.OPTIONAL, _options, "a table of pycma options, e.g. {CMA_diagonal = true}"),
         "hidden": P.HIDDEN,
         "fixed_neuron": P.Param(P.OPTIONAL, P.flag,

@@ -53,7 +53,7 @@ class VFGlobalExplore(VFGlobal):
         "alpha": P.alpha(0.02), "beta": P.beta(2.5), "hidden": P.HIDDEN, "hidden_alpha": P.HIDDEN_ALPHA,
         "kappa": P.Param(1.0, lambda v, f: checks.number(v, f, low=0, low_open=True, high=1),
                          "factor on alpha for errors below the prediction, in (0, 1]; 1: the thesis's rule"),
-        "theta0": P.Param(0.0, lambda v, f: checks.number(v, f), "initial weight of every synapse; 0: the thesis"),
+        "theta0": P.Param(0.0, P.weight, f"initial weight of every synapse, within +-{P.MAX_WEIGHT:g}; 0: the thesis"),
         "beta_start": P.Param(P.OPTIONAL, lambda v, f: checks.number(v, f, low=0, low_open=True),
                               "softmax beta before the ramp, > 0 (needs beta_ramp)"),
         "beta_ramp": P.Param(P.OPTIONAL, _ramp, "[first, last] episodes over which beta rises from beta_start "

@@ -21,6 +21,18 @@ class Param:
     help: str
 
 
+# The largest initial weight (or CMA-ES step) a spec may give. Every reward and return of the tasks
+# lies within +-2e4 (an arm of model.MAX_LINKS links of length 100 spans 2e4; dm_control's returns 0
+# to 1000), so a weight of 1e6 already decides every softmax alone; a larger start is a slip that ends
+# in overflow ("diverged") or in meaningless weights.
+MAX_WEIGHT = 1e6
+
+
+def weight(value, field):
+    """A weight-sized number, |value| <= MAX_WEIGHT: ValueError naming ``field``."""
+    return checks.number(value, field, low=-MAX_WEIGHT, high=MAX_WEIGHT)
+
+
 def alpha(default: float) -> Param:
     return Param(default, lambda v, f: checks.number(v, f, low=0), "learning rate, >= 0")
 

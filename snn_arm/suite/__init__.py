@@ -44,6 +44,9 @@ def load(domain_name: str, task_name: str, task_kwargs: dict | None = None,
     if task_name not in tasks:
         raise ValueError(f"unknown task {task_name!r} in domain {domain_name!r}; valid tasks: {', '.join(tasks)}")
     factory = tasks[task_name]
+    for what, kwargs in (("task_kwargs", task_kwargs), ("environment_kwargs", environment_kwargs)):
+        if kwargs is not None and not isinstance(kwargs, dict):
+            raise ValueError(f"{what}: must be a dict of keyword arguments (or None), got {kwargs!r}")
     task_kwargs = dict(task_kwargs or {})
     common.check_kwargs(factory, task_kwargs, f"{domain_name}/{task_name}")
     return factory(**task_kwargs, environment_kwargs=environment_kwargs)

@@ -181,6 +181,11 @@ def action_spec(n_links: int) -> specs.BoundedArray:
     return specs.BoundedArray((BITS_PER_JOINT * n_links,), np.int8, 0, 1, name="partial_actions")
 
 
+def are_bits(bits: np.ndarray) -> bool:
+    """Whether every entry is 0 or 1 as a real number (a complex 1+0j is not a bit, nor is an object)."""
+    return bits.dtype.kind in "biuf" and bool(((bits == 0) | (bits == 1)).all())
+
+
 def check_bits(action, n_links: int) -> np.ndarray:
     """The action as an (n_links, 2) int8 array of bits; ValueError if it is not 0/1 bits."""
     bits = np.asarray(action)
@@ -190,9 +195,9 @@ def check_bits(action, n_links: int) -> np.ndarray:
         return bits.reshape(n_links, BITS_PER_JOINT)
     if bits.shape != expected:
         raise ValueError(f"action must have shape {expected} (two bits per joint), got shape {bits.shape}")
-    if not ((bits == 0) | (bits == 1)).all():
-        bad = bits[(bits != 0) & (bits != 1)]
-        raise ValueError(f"action entries must be 0 or 1, got {bad[:5].tolist()}")
+    if not are_bits(bits):
+        bad = bits[(bits != 0) & (bits != 1)] if bits.dtype.kind in "biuf" else bits.reshape(-1)
+        raise ValueError(f"action entries must be 0 or 1 (real numbers), got {bad[:5].tolist()} ({bits.dtype})")
     return bits.astype(np.int8).reshape(n_links, BITS_PER_JOINT)
 
 

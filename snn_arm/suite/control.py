@@ -44,6 +44,7 @@ from dm_control.suite import base
 from dm_control.utils import containers
 from dm_env import specs
 
+from snn_arm import model as model_lib
 from snn_arm.suite import common
 
 N_BITS = 4  # force levels low, ..., high in quarters: -1, -0.5, 0, 0.5, 1 for cart-pole and pendulum
@@ -116,9 +117,14 @@ class Environment(control.Environment):
         return step._replace(reward=reward)
 
 
-def _positive_int(value, name):
-    if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1):
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+# As many partial actions as the largest arm's (model.MAX_LINKS joints, two bits each): the network's
+# action layer is never larger than on the arm's tasks.
+MAX_BITS = common.BITS_PER_JOINT * model_lib.MAX_LINKS
+
+
+def _positive_int(value, name, high):
+    if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 1 <= value <= high):
+        raise ValueError(f"{name} must be an integer from 1 to {high}, got {value!r}")
     return int(value)
 
 
@@ -131,9 +137,12 @@ def wrap(domain: str, task: str, edges: dict, n_bits: int = N_BITS, groups=None,
     factory = _dm_factory(domain, task)
     time_limit = inspect.signature(factory).parameters["time_limit"].default
     inner = factory(random=random)
-    wrapper = Binned(inner.task, edges, _positive_int(n_bits, "n_bits"), inner.physics, groups)
+    n_bits = _positive_int(n_bits, "n_bits", MAX_BITS)
+    # A decision holds at most the episode's control steps (dm_control's time limit).
+    repeat = _positive_int(repeat, "repeat", int(round(time_limit / inner.control_timestep())))
+    wrapper = Binned(inner.task, edges, n_bits, inner.physics, groups)
     return common.make_environment(inner.physics, wrapper, environment_kwargs, environment_class=Environment,
-                                   repeat=_positive_int(repeat, "repeat"), time_limit=time_limit,
+                                   repeat=repeat, time_limit=time_limit,
                                    n_sub_steps=int(round(inner.control_timestep() / inner.physics.timestep())))
 
 
@@ -146,13 +155,17 @@ def _check_edges(edges, observation) -> dict:
         if name not in edges:
             raise ValueError(f"edges: missing for observation entry {name!r} (entries: {', '.join(observation)})")
         n_dims = np.asarray(value).size
-        dims = list(edges[name])
-        if len(dims) != n_dims:
-            raise ValueError(f"edges.{name}: {n_dims} dimensions need {n_dims} lists of edges, got {len(dims)}")
+        dims = edges[name]
+        if not isinstance(dims, (list, tuple)) or len(dims) != n_dims:
+            raise ValueError(f"edges.{name}: {n_dims} dimensions need a list of {n_dims} lists of edges, got {dims!r}")
         checked[name] = []
         for k, dim in enumerate(dims):
-            e = np.asarray(dim, float).reshape(-1)
-            if e.size < 1 or not np.isfinite(e).all() or (np.diff(e) <= 0).any():
+            # Only a flat list of real numbers: a nested or ragged one is not flattened into edges.
+            numbers = (isinstance(dim, np.ndarray) and dim.ndim == 1 and dim.dtype.kind in "iuf") or (
+                isinstance(dim, (list, tuple)) and all(
+                    isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) for x in dim))
+            e = np.asarray(dim, float) if numbers else None
+            if e is None or e.size < 1 or not np.isfinite(e).all() or (np.diff(e) <= 0).any():
                 raise ValueError(f"edges.{name}[{k}]: must be a non-empty list of increasing finite numbers, "
                                  f"got {dim!r}")
             checked[name].append(e)
@@ -214,8 +227,8 @@ class Binned(base.Task):
     def force(self, action) -> np.ndarray:
         """The actuator's command: low + (high - low) * (number of 1 bits) / n_bits."""
         bits = np.asarray(action)
-        if bits.shape != (self.n_bits,) or not ((bits == 0) | (bits == 1)).all():
-            raise ValueError(f"action must be {self.n_bits} bits (0 or 1), got {bits.tolist()!r}")
+        if bits.shape != (self.n_bits,) or not common.are_bits(bits):
+            raise ValueError(f"action must be {self.n_bits} bits (0 or 1, real numbers), got {bits.tolist()!r}")
         return np.array([self._low + (self._high - self._low) * bits.sum() / self.n_bits])
 
     def bins(self, observation) -> dict:

@@ -126,9 +126,9 @@ def load_sweep(path) -> Sweep:
     if not path.exists():
         raise FileNotFoundError(f"no sweep file {path}")
     try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as error:
-        raise SweepError(f"{path}: not valid TOML: {error}") from None
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise SweepError(f"{path}: not valid TOML (UTF-8 text): {error}") from None
     return parse_sweep(data, path)
 
 
@@ -153,6 +153,8 @@ def parse_sweep(data: dict, path) -> Sweep:
     """Checks a sweep (as loaded from TOML) field by field, and builds every configuration of its
     grid stage (each learner once), so that a bad sweep fails before any work."""
     path = pathlib.Path(path)
+    if not spec_lib.FILE_NAME.fullmatch(path.stem):
+        raise SweepError(f"{path}: a sweep's name (its file's name) must be letters, digits, '_', '.' or '-'")
     unknown = sorted(set(data) - set(_KEYS))
     if unknown:
         raise SweepError(f"{unknown[0]}: unknown field; valid fields: {', '.join(_KEYS)}")
@@ -199,11 +201,14 @@ def parse_sweep(data: dict, path) -> Sweep:
                              "are confirmed on fresh seeds")
         if not fields:
             raise SweepError("confirm: the grid tunes no method, so there is nothing to confirm; drop [confirm]")
-    settings = _settings(base, fields, search, confirm is not None)
-    count = sum(len(s) for s in settings.values())
+    # Counted before any setting is made: a grid's product, or [search]'s draws (before repeats are dropped).
+    count = sum((math.prod(len(v) for _, v in fields[m.name]) if search is None else search["samples"])
+                if m.name in fields else int(confirm is None) for m in base.methods)
     if count > limit:
-        raise SweepError(f"grid: {count} configurations, more than max_configurations = {limit}; shrink the grid or "
+        what = "draws (search.samples per tuned method)" if search is not None else "configurations"
+        raise SweepError(f"grid: {count} {what}, more than max_configurations = {limit}; shrink the grid or "
                          "raise max_configurations")
+    settings = _settings(base, fields, search, confirm is not None)
     env = spec_lib.make_env(base, 0)
     configurations = tuple(_configuration(base, "grid", method, setting, base.seed, base.runs, env)
                            for method in base.methods for setting in settings.get(method.name, ()))
@@ -285,12 +290,7 @@ def _settings(base, fields, search, confirming) -> dict:
             # One generator per method, so that adding a method to the grid leaves another's draws alone.
             rng = np.random.default_rng([search["seed"], *method.name.encode()])
             combos = zip(*(_draws(values, search["samples"], rng) for _, values in swept))
-        unique = []
-        for combo in combos:
-            setting = tuple(zip(paths, combo))
-            if setting not in unique:
-                unique.append(setting)
-        settings[method.name] = unique
+        settings[method.name] = list(dict.fromkeys(tuple(zip(paths, combo)) for combo in combos))  # in order
     return settings
 
 
@@ -318,6 +318,7 @@ def _configuration(base, stage, method, setting, seed, runs, env) -> Configurati
     where = f"grid.{method.name}"
     try:
         params = learners_lib.resolve(method.learner, _with_setting(method.params, setting), where)
+        spec_lib.check_schedule(params, base.episodes, where)
         spec_lib.make_learner(spec_lib.Method(method.name, method.learner, params), env, 0)
     except ValueError as error:
         raise SweepError(f"{where} at {describe(setting)}: {error}") from None
@@ -360,6 +361,88 @@ def confirm_configurations(sweep: Sweep, grid: list[dict]) -> list[Configuration
     return found
 
 
+# --- the summary file (sweep.json) -----------------------------------------------------
+
+PER_RUN = ("final_distance", "return", "hit_rate", "final_greedy_hit_rate", "first_greedy_hit", "wall_time")
+
+
+def read_summary(path, name: str | None = None) -> dict:
+    """A sweep.json, checked before anything reads it (``--resume``, the leaderboard): ValueError
+    naming the file and the field that is missing or wrong, and what is allowed. ``name``: the
+    sweep's expected name (its folder's)."""
+    data = files.read_json(path, "sweep summary")
+
+    def need(ok, where, allowed, value):
+        if not ok:
+            raise ValueError(f"{path}: {where}: must be {allowed}, got {value!r:.80}; it is not a sweep summary "
+                             "written by `snn-arm sweep` (repair it, or move it aside to start the sweep anew)")
+
+    def table(d, where, keys):
+        need(isinstance(d, dict), where, "a table", d)
+        for key in keys:
+            need(key in d, f"{where}.{key}", "present", None)
+        return d
+
+    def integer(v, where, low):
+        need(isinstance(v, int) and not isinstance(v, bool) and v >= low, where, f"an integer >= {low}", v)
+
+    def numbers(v, where, n, missing_ok=False):
+        need(isinstance(v, list) and len(v) == n, where, f"a list of {n} values (one per run)", v)
+        for k, x in enumerate(v):
+            ok = (missing_ok and x is None) or (isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                and math.isfinite(x))
+            need(ok, f"{where}[{k}]", "a finite number" + (" or null" if missing_ok else ""), x)
+
+    table(data, "the file", ("sweep", "status"))
+    need(data["status"] in ("running", "finished"), "status", "'running' or 'finished'", data["status"])
+    finished = data["status"] == "finished"
+    sweep = table(data["sweep"], "sweep", ("name", "metric", "spec") if finished else ("name", "configurations"))
+    need(isinstance(sweep["name"], str) and spec_lib.FILE_NAME.fullmatch(sweep["name"])
+         and (name is None or sweep["name"] == name), "sweep.name",
+         f"{name!r}, its folder's name" if name else "letters, digits, '_', '.' or '-'", sweep["name"])
+    if finished:
+        need(sweep["metric"] in METRICS, "sweep.metric", f"one of {', '.join(METRICS)}", sweep["metric"])
+        spec = table(sweep["spec"], "sweep.spec", ("domain", "task", "task_kwargs"))
+        need(isinstance(spec["task_kwargs"], dict), "sweep.spec.task_kwargs", "a table", spec["task_kwargs"])
+    folders = sweep.get("configurations", [])
+    need(isinstance(folders, list) and all(isinstance(f, str) for f in folders), "sweep.configurations",
+         "a list of folder names", folders)
+    found = data.get("configurations", [])
+    need(isinstance(found, list), "configurations", "a list of tables", found)
+    for k, c in enumerate(found):
+        where = f"configurations[{k}]"
+        table(c, where, ("folder", "method", "status", "runs", "seed", "episodes", "params", "setting"))
+        need(isinstance(c["folder"], str), f"{where}.folder", "a folder name", c["folder"])
+        need(isinstance(c["method"], str) and spec_lib.METHOD_NAME.fullmatch(c["method"]), f"{where}.method",
+             "a method name (letters, digits, spaces, _ . , + ( ) -)", c["method"])
+        need(c["status"] in ("done", "diverged"), f"{where}.status", "'done' or 'diverged'", c["status"])
+        integer(c["runs"], f"{where}.runs", 1)
+        integer(c["seed"], f"{where}.seed", 0)
+        integer(c["episodes"], f"{where}.episodes", 1)
+        for key in ("params", "setting"):
+            need(isinstance(c[key], dict), f"{where}.{key}", "a table", c[key])
+        if c["status"] == "diverged":
+            need(isinstance(c.get("diverged"), list), f"{where}.diverged", "a list of messages", c.get("diverged"))
+            continue
+        table(c, where, ("mean", "per_run"))
+        numbers([c["mean"]], f"{where}.mean", 1)
+        per_run = table(c["per_run"], f"{where}.per_run", PER_RUN)
+        for key in PER_RUN:
+            numbers(per_run[key], f"{where}.per_run.{key}", c["runs"], missing_ok=key == "first_greedy_hit")
+    if finished:
+        folders = {c["folder"] for c in found}
+        for method, m in table(data.get("methods"), "methods", ()).items():
+            where = f"methods.{method}"
+            table(m, where, ("spec", "best"))
+            for key in ("spec", "best"):
+                need(m[key] is None or m[key] in folders, f"{where}.{key}", "null or a folder of configurations",
+                     m[key])
+            if m["best"] is not None:  # a best row says what it was chosen from
+                table(m, where, ("grid_configurations", "best_on_its_selection_seeds"))
+                integer(m["grid_configurations"], f"{where}.grid_configurations", 1)
+    return data
+
+
 # --- running and summarising -----------------------------------------------------------
 
 def _check_folder(sweep: Sweep, out: pathlib.Path, resume: bool) -> None:
@@ -369,7 +452,7 @@ def _check_folder(sweep: Sweep, out: pathlib.Path, resume: bool) -> None:
     if path.exists():
         if not resume:
             raise ValueError(f"{out} already holds a sweep; pass --resume to continue it or choose another --out")
-        stored = files.read_json(path, "sweep summary").get("sweep", {})
+        stored = read_summary(path)["sweep"]
         wanted = _json(sweep.definition)
         if stored != wanted:
             differ = sorted(k for k in wanted if stored.get(k) != wanted[k])
@@ -452,7 +535,7 @@ class Ledger:
     def __init__(self, sweep: Sweep, out: pathlib.Path):
         self.sweep, self.out = sweep, out
         path = out / SUMMARY_FILE
-        stored = files.read_json(path, "sweep summary") if path.exists() else {}
+        stored = read_summary(path) if path.exists() else {}
         self.entries = {c["folder"]: c for c in stored.get("configurations", [])}
 
     def entry(self, c: Configuration) -> dict:
