@@ -14,6 +14,7 @@ Output folder of ``snn-arm run``::
 
 from __future__ import annotations
 
+import importlib.metadata
 import math
 import os
 import pathlib
@@ -102,10 +103,22 @@ def expected_arrays(spec: Spec, method: Method | None = None) -> dict[str, tuple
     return shapes
 
 
-def read_run(path: pathlib.Path, spec: Spec | None = None, expected: dict | None = None) -> dict:
-    """A run file's arrays, read as data only; DamagedFile naming the file when it is unreadable
-    or (given the spec) lacks an array or has one of the wrong shape."""
-    run = checkpoint.load(path)
+def max_file_bytes(spec: Spec, method: Method) -> int:
+    """The most a run file or checkpoint of this spec and method holds, with room to spare: a file from
+    someone else declaring more is refused before it is read (``checkpoint.load``)."""
+    weights = make_learner(method, make_env(spec, 0), 0).weights.size * 8
+    # per episode: its log, a greedy evaluation, and a learner's record (CMA-ES: a sampler state, about
+    # 0.5 kB, per generation of at least one episode)
+    per_episode = BYTES_PER_EPISODE + 3 * 8 + 4096
+    return 2**20 + spec.episodes * per_episode + 16 * weights  # 16: snapshots, the learner's state
+
+
+def read_run(path: pathlib.Path, spec: Spec | None = None, expected: dict | None = None,
+             max_bytes: int = checkpoint.MAX_BYTES) -> dict:
+    """A run file's arrays, read as data only; DamagedFile naming the file when it is unreadable, holds
+    more than ``max_bytes`` (``max_file_bytes``), or (given the spec) lacks an array or has one of the
+    wrong shape."""
+    run = checkpoint.load(path, max_bytes)
     if spec is not None:
         expected = expected or expected_arrays(spec)
         missing = [k for k in expected if k not in run]
@@ -135,7 +148,7 @@ def load_runs(out, spec: Spec, method: Method) -> list[dict]:
     """The .npz files of one method's runs, as dicts of arrays; a missing, diverged or damaged
     run file is named in the error."""
     out = pathlib.Path(out)
-    expected = expected_arrays(spec, method)
+    expected, max_bytes = expected_arrays(spec, method), max_file_bytes(spec, method)
     result = []
     for r in range(spec.runs):
         path = run_path(out, method, r)
@@ -147,7 +160,7 @@ def load_runs(out, spec: Spec, method: Method) -> list[dict]:
                 f"{path.relative_to(out).as_posix()} missing: the run is unfinished; resume it with `snn-arm run "
                 f"tasks/{spec.name}.toml --out {out} --runs {spec.runs} --episodes {spec.episodes} "
                 f"--seed {spec.seed} --resume`")
-        result.append(read_run(path, spec, expected))
+        result.append(read_run(path, spec, expected, max_bytes))
     return result
 
 
@@ -171,12 +184,11 @@ def last5_episodes(spec: Spec) -> int:
 
 def versions() -> dict:
     import cma
-    import dm_control
     import mujoco
 
     from snn_arm import __version__
     return {"snn_arm": __version__, "python": platform.python_version(), "numpy": np.__version__,
-            "mujoco": mujoco.__version__, "dm_control": getattr(dm_control, "__version__", "unknown"),
+            "mujoco": mujoco.__version__, "dm_control": importlib.metadata.version("dm-control"),  # no __version__
             "cma": cma.__version__}
 
 
