@@ -484,13 +484,14 @@ def run_sweep(sweep: Sweep, out, address: str | None = None, workers: int | None
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     results.check_memory(sweep.base, workers or os.cpu_count() or 1)
+    cluster = ray_tune.Cluster(address, workers)  # an address nothing answers on: ValueError before any work
     with files.FolderLock(out), runner.Stop() as stop:
         _check_folder(sweep, out, resume)
         ledger = Ledger(sweep, out)
         clock = runner.WallClock(out)
         status = "interrupted"
         try:
-            with ray_tune.Cluster(address, workers) as cluster:
+            with cluster:
                 finished = ledger.run(cluster, sweep.configurations, stop, clock, progress_bar)
                 if finished and sweep.confirm is not None:
                     stage = confirm_configurations(sweep, [ledger.entry(c) for c in sweep.configurations])
@@ -498,6 +499,9 @@ def run_sweep(sweep: Sweep, out, address: str | None = None, workers: int | None
                         runner.prepare(c.spec, out / c.folder, resume=True)
                     finished = ledger.run(cluster, stage, stop, clock, progress_bar)
                 status = "finished" if finished else "interrupted"
+        except runner.WorkerDied:
+            status = "worker died"
+            raise
         finally:
             clock.write(status)
         if status == "interrupted":

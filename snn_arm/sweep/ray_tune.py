@@ -3,9 +3,11 @@ trial ``runner.run_job`` (the job of ``snn-arm run``, writing the same files int
 
 Ray starts on this machine's cores, or joins a running cluster (``address``; the results folder
 must then be on a file system every node sees at the same path, and snn-arm installed on every
-node). A stop (Ctrl-C, SIGTERM) is passed to the running jobs through a small actor: each
-checkpoints at its next episode boundary and returns, and no new job starts; a job whose driver
-died (even SIGKILLed) finds the actor gone and stops the same way.
+node). A stop (Ctrl-C, SIGTERM) is passed to the running jobs through a small actor on the
+driver's node: each checkpoints at its next episode boundary and returns, and no new job starts;
+a job whose driver died (even SIGKILLed) finds the actor gone and stops the same way. A job whose
+Ray worker or node died is lost since its last checkpoint; the others run on, and the invocation
+ends saying to continue with --resume.
 """
 
 from __future__ import annotations
@@ -14,12 +16,14 @@ import logging
 import os
 import pathlib
 import signal
+import socket
 import sys
 import time
 
 try:
     import ray
     from ray import tune
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 except ImportError:
     raise ImportError("snn-arm sweep runs on Ray Tune, which is not installed: pip install 'snn-arm[ray]' "
                       "(in the repository: pip install '.[ray]')") from None
@@ -33,6 +37,9 @@ from snn_arm.spec import Spec
 TUNE_ENV = {"TUNE_DISABLE_SIGINT_HANDLER": "1", "TUNE_DISABLE_AUTO_CALLBACK_LOGGERS": "1",
             "TUNE_RESULT_BUFFER_LENGTH": "0", "RAY_AIR_NEW_OUTPUT": "0"}
 ASK_SECONDS = 1.0  # how often a job asks whether to stop (one round trip to the stop actor)
+# What a job's failure is when it was not the job's own doing: its worker process or its node died.
+LOST = (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError,
+        ray.exceptions.OutOfMemoryError)
 
 
 class _StopFlag:
@@ -137,6 +144,8 @@ class Cluster:
     def __init__(self, address: str | None = None, workers: int | None = None):
         self.address = address or os.environ.get("RAY_ADDRESS") or None
         self.workers = workers
+        if self.address:
+            _check_answers(self.address)
 
     def __enter__(self) -> "Cluster":
         self.owned = False
@@ -154,8 +163,10 @@ class Cluster:
         # the running jobs checkpoint first, so it is put back.
         sigterm = signal.getsignal(signal.SIGTERM)
         if self.address:
-            blas = {k: os.environ.get(k, "1") for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-            ray.init(address=self.address, runtime_env={"env_vars": blas}, **options)
+            env = {k: os.environ.get(k, "1") for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+            if "SNN_ARM_CHECKPOINT_SECONDS" in os.environ:  # else the nodes' own (or the default)
+                env["SNN_ARM_CHECKPOINT_SECONDS"] = os.environ["SNN_ARM_CHECKPOINT_SECONDS"]
+            ray.init(address=self.address, runtime_env={"env_vars": env}, **options)
         else:
             ray.init(num_cpus=self.workers or os.cpu_count() or 1, include_dashboard=False, **options)
         signal.signal(signal.SIGTERM, sigterm)
@@ -176,13 +187,18 @@ class Cluster:
         if not jobs:
             return "finished"
         self._start()
-        flag = ray.remote(num_cpus=0)(_StopFlag).remote()
+        # On the driver's node, so that it dies with the driver and not with another node.
+        here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
+        flag = ray.remote(num_cpus=0, scheduling_strategy=here)(_StopFlag).remote()
         stage = configurations[0].stage
         bar = tqdm(total=total, initial=total - len(jobs), unit="job", desc=f"{stage} stage", disable=not progress_bar,
                    file=sys.stderr, mininterval=0.5 if sys.stderr.isatty() else 30.0)
         tracker = _Tracker(configurations, out, stop, flag, clock, bar, job_done)
         for key, value in TUNE_ENV.items():
             os.environ.setdefault(key, value)
+        # A failed job is told in one line at the end (its traceback is in its Ray Tune record), not
+        # by Tune's tracebacks as it fails.
+        logging.getLogger("ray.tune").setLevel(logging.CRITICAL)
         trainable = tune.with_parameters(_job, specs={c.folder: c.spec.to_dict() for c in configurations},
                                          out=str(out), flag=flag)
         tuner = tune.Tuner(
@@ -198,6 +214,11 @@ class Cluster:
         if tracker.problem:
             raise OSError(tracker.problem)
         failed = [r for r in grid if r.error is not None]
+        lost = [r for r in failed if isinstance(r.error, LOST)]
+        if failed and len(lost) == len(failed):
+            first = lost[0].config["job"]
+            raise runner.WorkerDied(f"{len(lost)} of {len(jobs)} jobs lost their Ray worker (its node died, or it "
+                                    f"was killed or ran out of memory; the first: {first[0]} run {first[1]})")
         if failed:
             first = failed[0]
             message = str(first.error).strip().splitlines()[-1]
@@ -206,3 +227,16 @@ class Cluster:
         if stop.requested or "interrupted" in tracker.statuses or len(tracker.statuses) < len(jobs):
             return "interrupted"
         return "finished"
+
+
+def _check_answers(address: str) -> None:
+    """One line now for a cluster address nothing listens on (ray.init would retry it for ever)."""
+    host, _, port = address.split("://")[-1].rpartition(":")
+    if not port.isdigit():
+        return  # "auto", or a form ray.init checks itself
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=5).close()
+    except OSError as error:
+        raise ValueError(f"Ray address {address} (--address or RAY_ADDRESS): nothing answers there "
+                         f"({error.strerror or error}); start the cluster with `ray start --head` on its head "
+                         "node, or give the address it printed") from None
