@@ -53,7 +53,7 @@ def flatten(tree: dict, prefix: str = "") -> dict[str, np.ndarray]:
         except ValueError as error:  # a ragged list
             raise ValueError(f"{prefix}{key}: not an array ({error})") from None
         if array.dtype.hasobject:  # np.savez would pickle it
-            raise ValueError(f"{prefix}{key}: a {type(value).__name__} is not data; a checkpoint holds arrays, "
+            raise ValueError(f"{prefix}{key}: {type(value).__name__!r} is not data; a checkpoint holds arrays, "
                              "numbers, strings and nested dicts or lists of them")
         flat[f"{prefix}{key}"] = array
     return flat

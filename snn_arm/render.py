@@ -369,7 +369,7 @@ def random_policy(action_spec, rng: np.random.Generator):
 def trained_method(weights_path):
     """(spec, method) a run file was trained with, read from the spec.json of its results folder
     (DIR/runs/<method>/run_<r>.npz), or None."""
-    from snn_arm import learners, results
+    from snn_arm import results
 
     path = pathlib.Path(weights_path)
     folder = path.parent.parent.parent
@@ -378,7 +378,6 @@ def trained_method(weights_path):
     spec = results.read_spec(folder)
     for method in spec.methods:
         if method.slug == path.parent.name:
-            learners.learner_class(method.learner)  # installed, or one line before any work
             return spec, method
     return None
 
