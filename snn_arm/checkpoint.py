@@ -8,6 +8,7 @@ their JSON state, and ``load`` opens files with ``allow_pickle=False``.
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 import zipfile
 
@@ -74,14 +75,43 @@ def save(path: pathlib.Path, tree: dict) -> None:
     files.atomic_write(path, lambda f: np.savez(f, **flatten(tree)))
 
 
-def load(path: pathlib.Path) -> dict:
-    """The nested dict of arrays in an npz; DamagedFile naming the file if it cannot be read
-    as data (a truncated file, or one that holds pickled objects)."""
+# The most a file is read into memory when no spec says less (``results.max_file_bytes`` does).
+MAX_BYTES = 2**30
+
+
+def _declared_bytes(archive: zipfile.ZipFile) -> int:
+    """What the arrays of an npz take once loaded, from their npy headers alone: a few compressed
+    megabytes may declare gigabytes (of zeros), a bare header any shape."""
+    total = 0
+    for name in archive.namelist():
+        if not name.endswith(".npy"):
+            raise ValueError(f"{name} is not an array")  # np.load would read it whole, as bytes
+        with archive.open(name) as member:
+            version = np.lib.format.read_magic(member)
+            if version not in ((1, 0), (2, 0)):
+                raise ValueError(f"{name} is in npy format {version}, not 1.0 or 2.0")
+            read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                np.lib.format.read_array_header_2_0
+            shape, _, dtype = read_header(member)
+        total += math.prod(shape) * max(dtype.itemsize, 1)  # elements of zero bytes still cost time
+    return total
+
+
+def load(path: pathlib.Path, max_bytes: int = MAX_BYTES) -> dict:
+    """The nested dict of arrays in an npz, once the file and the arrays its headers declare fit in
+    ``max_bytes``; DamagedFile naming the file otherwise, and when it cannot be read as data (a FIFO or
+    a device, a truncated file, one that holds pickled objects)."""
     try:
-        z = np.load(path, allow_pickle=False)
-        if not isinstance(z, np.lib.npyio.NpzFile):
-            raise ValueError("a lone .npy array, not an .npz archive")
-        with z:
-            return unflatten({k: z[k] for k in z.files})
+        with files.open_regular(path, max_bytes) as f:
+            z = np.load(f, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise ValueError("a lone .npy array, not an .npz archive")
+            with z:
+                declared = _declared_bytes(z.zip)
+                if declared > max_bytes:
+                    raise ValueError(f"its arrays declare {declared / 2**20:.3g} MiB, more than the "
+                                     f"{max_bytes / 2**20:.3g} MiB such a file holds")
+                return unflatten({k: z[k] for k in z.files})
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as error:
-        raise DamagedFile(f"{path} is not a readable data file ({type(error).__name__}: {error})") from None
+        why = str(error) if type(error) is ValueError else f"{type(error).__name__}: {error}"
+        raise DamagedFile(f"{path} is not a readable data file ({why})") from None

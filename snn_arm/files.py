@@ -1,43 +1,119 @@
-"""Writing result files so that none is ever half-written."""
+"""Writing result files so that none is ever half-written, and reading the files of a folder that may
+come from someone else (a FIFO, a device or a huge file where a result file belongs)."""
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import fcntl
 import json
 import os
 import pathlib
 import socket
+import stat
 import sys
 import time
 
+# The biggest JSON file read from a folder: sweep.json, the biggest, holds about 4 kB per configuration
+# (0.13 MB for the committed 39 configurations x 30 runs); a bigger one was not written by snn-arm.
+MAX_JSON_BYTES = 32 * 2**20
+_KINDS = {stat.S_IFDIR: "a folder", stat.S_IFIFO: "a FIFO", stat.S_IFCHR: "a device", stat.S_IFBLK: "a device",
+          stat.S_IFSOCK: "a socket", stat.S_IFLNK: "a symlink"}
+TMP_SUFFIX = ".tmp"
+
+
+def _kind(mode: int) -> str:
+    return _KINDS.get(stat.S_IFMT(mode), "a special file")
+
 
 def atomic_write(path: pathlib.Path, write) -> None:
-    """Writes through a temporary file and renames it, so no file is ever half-written."""
+    """Writes through a temporary file and renames it, so no file is ever half-written. On any failure
+    the temporary file is removed, and an OSError (a full disk) names ``path``."""
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.unlink(missing_ok=True)  # left by a killed process of this pid, or planted (a symlink is not followed)
+        with open(tmp, "xb") as f:  # created anew: never written through a symlink
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as error:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        if isinstance(error, OSError):
+            raise OSError(f"cannot write {path}: {error.strerror or error}") from None
+        raise
+
+
+def remove_leftovers(folder: pathlib.Path) -> None:
+    """Removes the temporary files that killed writers left in ``folder`` (never a finished file: that
+    is renamed into place); called by the invocation holding the folder's lock, the one writer there."""
+    for path in pathlib.Path(folder).glob(f".*{TMP_SUFFIX}"):
+        if path.is_symlink() or not path.is_dir():
+            path.unlink(missing_ok=True)
 
 
 def write_json(path: pathlib.Path, data, indent=None) -> None:
     atomic_write(path, lambda f: f.write(json.dumps(data, indent=indent).encode()))
 
 
+def open_regular(path: pathlib.Path, max_bytes: int):
+    """``path`` open for reading (binary) if it is a regular file of at most ``max_bytes``, else ValueError
+    saying what it is. Never waits: a FIFO is opened without blocking and refused, as is a device
+    (/dev/zero never ends)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError(f"{_kind(info.st_mode)}, not a regular file")
+        if info.st_size > max_bytes:
+            raise ValueError(f"{info.st_size / 2**20:.1f} MiB, more than the {max_bytes / 2**20:.1f} MiB such a "
+                             "file holds")
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def read_json(path: pathlib.Path, what: str = "file"):
-    """The JSON in ``path``; a damaged file gives a ValueError naming it."""
+    """The JSON in ``path``; a damaged file, or one that is no regular file of at most MAX_JSON_BYTES,
+    gives a ValueError naming it."""
     path = pathlib.Path(path)
     try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        with open_regular(path, MAX_JSON_BYTES) as f:
+            text = f.read()
+    except ValueError as error:
+        raise ValueError(f"{path} is not a readable {what} ({error})") from None
+    try:
+        return json.loads(text)
+    except (ValueError, RecursionError) as error:  # RecursionError: nested too deep
         raise ValueError(f"{path} is not a readable {what} (damaged JSON: {error})") from None
 
 
 class FolderBusy(ValueError):
     """Another process holds a folder's lock."""
+
+
+def open_lock(path: pathlib.Path):
+    """The lock file at ``path`` open for reading and writing (made if missing); ValueError when it is no
+    plain file of its own: its text is overwritten, so a symlink or hard link planted in a received folder
+    would overwrite the file it leads to."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
+    except OSError as error:
+        if error.errno not in (errno.ELOOP, errno.EISDIR):
+            raise
+        why = _kind(os.lstat(path).st_mode)
+    else:
+        info = os.fstat(fd)
+        if stat.S_ISREG(info.st_mode) and info.st_nlink == 1:
+            return os.fdopen(fd, "r+")
+        os.close(fd)
+        why = "a hard link" if stat.S_ISREG(info.st_mode) else _kind(info.st_mode)
+    raise ValueError(f"{path} is {why}: a folder's lock file must be a plain file of its own (every invocation "
+                     "rewrites it); remove it")
 
 
 class FolderLock:
@@ -56,7 +132,7 @@ class FolderLock:
     def __enter__(self):
         self.folder.mkdir(parents=True, exist_ok=True)
         path = self.folder / self.NAME
-        f = open(path, "a+")
+        f = open_lock(path)
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -71,6 +147,7 @@ class FolderLock:
         f.write(f"pid {os.getpid()} on {socket.gethostname()} since {started}: {' '.join(sys.argv)[:200]}\n")
         f.flush()
         self._file = f
+        remove_leftovers(self.folder)
         return self
 
     def __exit__(self, *exc):

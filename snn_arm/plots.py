@@ -63,7 +63,8 @@ def load_results(results_dir) -> tuple[spec_lib.Spec, dict[str, list[dict]]]:
 
 
 def figures_dir(results_dir) -> pathlib.Path:
-    return pathlib.Path(results_dir) / FIGURES
+    """``DIR/figures``; ValueError if it leads out of DIR (a symlink in a folder from someone else)."""
+    return files.check_inside(results_dir, pathlib.Path(results_dir) / FIGURES)
 
 
 def _save(fig, path) -> pathlib.Path:

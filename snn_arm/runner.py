@@ -109,7 +109,7 @@ class Job:
         return job
 
     def _restore(self) -> None:
-        data = checkpoint.load(self.ckpt)
+        data = checkpoint.load(self.ckpt, results.max_file_bytes(self.spec, self.method))
         try:
             n = int(data["episode"])
             log = {k: data["log"][k] for k in results.FIELDS}
@@ -215,10 +215,12 @@ def checkpointed_episodes(spec: Spec, method, run: int, out: pathlib.Path) -> in
     path = results.run_path(out, method, run)
     if path.exists() or _diverged_path(path).exists():
         return spec.episodes
+    ckpt = path.with_suffix(".ckpt")
+    if not ckpt.exists():
+        return 0
     try:
-        with np.load(path.with_suffix(".ckpt"), allow_pickle=False) as z:
-            return int(z["episode"])
-    except Exception:  # noqa: BLE001 - a missing or damaged checkpoint counts as nothing done
+        return int(checkpoint.load(ckpt, results.max_file_bytes(spec, method))["episode"])
+    except Exception:  # noqa: BLE001 - a damaged checkpoint counts as nothing done
         return 0
 
 
@@ -484,6 +486,8 @@ def prepare(spec: Spec, out: pathlib.Path, resume: bool) -> None:
     files.check_inside(out, runs_dir)
     for method in spec.methods:
         files.check_inside(out, runs_dir / method.slug)
+        files.remove_leftovers(runs_dir / method.slug)
+    files.remove_leftovers(out)
     if runs_dir.exists():  # results to protect (a spec.json alone holds none)
         if not resume:
             raise ValueError(f"{out} already holds results; pass --resume to continue them or choose another --out")
@@ -499,12 +503,12 @@ def prepare(spec: Spec, out: pathlib.Path, resume: bool) -> None:
             raise ValueError(f"{out} holds results of a different spec (fields differ: {', '.join(diff)}); "
                              "choose another --out")
         for method in spec.methods:
-            expected = results.expected_arrays(spec, method)
+            expected, max_bytes = results.expected_arrays(spec, method), results.max_file_bytes(spec, method)
             for r in range(spec.runs):
                 path = results.run_path(out, method, r)
                 if path.exists():
                     try:
-                        results.read_run(path, spec, expected)
+                        results.read_run(path, spec, expected, max_bytes)
                     except checkpoint.DamagedFile as error:
                         files.set_aside(path, str(error).split(" (", 1)[-1].rstrip(")"))
     else:

@@ -29,7 +29,7 @@ except ImportError:
                       "(in the repository: pip install '.[ray]')") from None
 
 import snn_arm
-from snn_arm import results, runner
+from snn_arm import files, results, runner
 from snn_arm.spec import Spec
 
 # Ray Tune's own SIGINT handler would kill running trials: runner.Stop turns the signal into a stop
@@ -186,6 +186,7 @@ class Cluster:
         total = sum(c.spec.runs for c in configurations)
         if not jobs:
             return "finished"
+        storage = files.check_inside(out, out / ".tune")  # Ray Tune writes there
         self._start()
         # On the driver's node, so that it dies with the driver and not with another node.
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
@@ -204,7 +205,7 @@ class Cluster:
         tuner = tune.Tuner(
             trainable, param_space={"job": tune.grid_search(jobs)},
             tune_config=tune.TuneConfig(reuse_actors=True, max_concurrent_trials=self.workers),
-            run_config=tune.RunConfig(name=f"{stage}-{time.strftime('%Y%m%dT%H%M%S')}", storage_path=str(out / ".tune"),
+            run_config=tune.RunConfig(name=f"{stage}-{time.strftime('%Y%m%dT%H%M%S')}", storage_path=str(storage),
                                       verbose=0, stop=tracker, callbacks=[tracker],
                                       failure_config=tune.FailureConfig(max_failures=0)))
         try:
