@@ -37,11 +37,11 @@ def one(learner="vf_global", **params):
     (tiny(methods=one(hidden=30_000)), ["methods[0].hidden:", "GiB", "allowed: at most"]),
     (tiny(task="complex_bit", task_kwargs={"n_state_bits": 10**8}, methods=one()), ["200000000 state", "GiB",
                                                                                      "fewer state or action bits"]),
-    (cartpole(n_bits=10**6), ["task_kwargs.n_bits", "from 1 to 200", "1000000"]),
+    (cartpole(n_bits=10**6), ["task_kwargs.n_bits", "integer >= 1 and <= 200", "1000000"]),
     (tiny(eval_episodes=10**9), ["eval_episodes:", "would play", "allowed: fewer eval_episodes"]),
     (tiny(episodes=10**12), ["episodes:", "would play", "allowed: fewer episodes"]),
     # accepted nonsense
-    (cartpole(repeat=10**9), ["task_kwargs.repeat", "from 1 to 1000"]),
+    (cartpole(repeat=10**9), ["task_kwargs.repeat", "integer >= 1 and <= 1000"]),
     (tiny(methods=one("cma_es", sigma0=1e300)), ["methods[0].sigma0", "<= 1000000"]),
     (tiny(methods=one("vf_global_explore", theta0=1e308)), ["methods[0].theta0", "<= 1000000"]),
     (tiny(methods=one("vf_global_explore", theta0=-1e308)), ["methods[0].theta0", ">= -1000000"]),
@@ -200,7 +200,7 @@ def test_gym_refuses_a_boolean_env_count_and_complex_actions():
         env.step(np.array([1, 0, 1, 0]) + 0j)
     pole = gym.make("snn_arm/cartpole-balance-v0")
     pole.reset(seed=0)
-    with pytest.raises(ValueError, match=r"0 or 1, real numbers"):
+    with pytest.raises(ValueError, match=r"action must be 4 bits \(0 or 1\), got \[\(1\+0j\)"):
         pole.step(np.array([1, 0, 1, 0]) + 0j)
     envs = gym.make_vec("snn_arm/reach-constant-v0", num_envs=2, vectorization_mode="vector_entry_point", n_links=2)
     envs.reset(seed=0)

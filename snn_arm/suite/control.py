@@ -124,7 +124,7 @@ MAX_BITS = common.BITS_PER_JOINT * model_lib.MAX_LINKS
 
 def _positive_int(value, name, high):
     if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and 1 <= value <= high):
-        raise ValueError(f"{name} must be an integer from 1 to {high}, got {value!r}")
+        raise ValueError(f"{name} must be an integer >= 1 and <= {high}, got {value!r}")
     return int(value)
 
 
@@ -157,7 +157,7 @@ def _check_edges(edges, observation) -> dict:
         n_dims = np.asarray(value).size
         dims = edges[name]
         if not isinstance(dims, (list, tuple)) or len(dims) != n_dims:
-            raise ValueError(f"edges.{name}: {n_dims} dimensions need a list of {n_dims} lists of edges, got {dims!r}")
+            raise ValueError(f"edges.{name}: {n_dims} dimensions need {n_dims} lists of edges, got {dims!r}")
         checked[name] = []
         for k, dim in enumerate(dims):
             # Only a flat list of real numbers: a nested or ragged one is not flattened into edges.
@@ -228,7 +228,7 @@ class Binned(base.Task):
         """The actuator's command: low + (high - low) * (number of 1 bits) / n_bits."""
         bits = np.asarray(action)
         if bits.shape != (self.n_bits,) or not common.are_bits(bits):
-            raise ValueError(f"action must be {self.n_bits} bits (0 or 1, real numbers), got {bits.tolist()!r}")
+            raise ValueError(f"action must be {self.n_bits} bits (0 or 1), got {bits.tolist()!r}")
         return np.array([self._low + (self._high - self._low) * bits.sum() / self.n_bits])
 
     def bins(self, observation) -> dict:
