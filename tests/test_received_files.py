@@ -152,6 +152,30 @@ def test_ray_tune_s_folder_leading_out_of_the_sweep_is_refused_before_any_job(tm
     assert not list(elsewhere.iterdir()) and not list(out.rglob("*.npz")) and not list(out.rglob("*.ckpt"))
 
 
+@pytest.mark.parametrize("stage", ["grid", "confirm"])
+def test_a_sweep_stage_s_folder_leading_out_of_the_sweep_is_refused(tmp_path, capsys, stage):
+    """grid/ or confirm/ a symlink out of the sweep folder: each configuration's folder passed its own
+    check (its runs/ stay inside it) and spec.json and the run files went outside. The grid stage is
+    made finished beforehand, so that the confirmation stage is reached without Ray running a job."""
+    pytest.importorskip("ray")
+    from snn_arm import sweep
+
+    (tmp_path / "tiny.toml").write_text(TOML)
+    (tmp_path / "s.toml").write_text(SWEEP + "[confirm]\nseed = 7\nruns = 1\n")
+    out, elsewhere = tmp_path / "out", tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    if stage == "confirm":
+        for c in sweep.load_sweep(tmp_path / "s.toml").configurations:
+            runner.run_spec(c.spec, out / c.folder, workers=1, progress_bar=False)
+    else:
+        out.mkdir()
+    (out / stage).symlink_to(elsewhere)
+    assert _cli("sweep", tmp_path / "s.toml", "--out", out, "--resume") == 2
+    lines = _lines(capsys)
+    assert len(lines) == 1 and f"leads outside {out}" in lines[0] and f"{out / stage}/" in lines[0], lines
+    assert not list(elsewhere.iterdir())
+
+
 # --- FIFOs and devices where files belong ------------------------------------------------
 
 def _unfinished(out, spec, method=0, run=0):

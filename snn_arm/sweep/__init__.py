@@ -461,7 +461,7 @@ def _check_folder(sweep: Sweep, out: pathlib.Path, resume: bool) -> None:
     else:
         files.write_json(path, {"sweep": sweep.definition, "status": "running"}, indent=1)
     for c in sweep.configurations:
-        runner.prepare(c.spec, out / c.folder, resume)
+        runner.prepare(c.spec, files.check_inside(out, out / c.folder), resume)
 
 
 def _json(data):
@@ -496,7 +496,7 @@ def run_sweep(sweep: Sweep, out, address: str | None = None, workers: int | None
                 if finished and sweep.confirm is not None:
                     stage = confirm_configurations(sweep, [ledger.entry(c) for c in sweep.configurations])
                     for c in stage:
-                        runner.prepare(c.spec, out / c.folder, resume=True)
+                        runner.prepare(c.spec, files.check_inside(out, out / c.folder), resume=True)
                     finished = ledger.run(cluster, stage, stop, clock, progress_bar)
                 status = "finished" if finished else "interrupted"
         except runner.WorkerDied:
