@@ -324,12 +324,10 @@ def run(args) -> int:
 
 def _reproduction_time(folder: pathlib.Path) -> None:
     """Wall and CPU time of a reproduction, from its results.json files."""
-    import json
-
     print(f"Reproduction in {folder}:")
     total_wall = total_cpu = 0.0
     for path in sorted(folder.glob("*/results.json")):
-        res = json.loads(path.read_text())
+        res = files.read_json(path, "results file")
         total_wall += res["wall_time"]
         total_cpu += res["cpu_time_of_runs"]
         print(f"  {path.parent.name:28s} wall {res['wall_time'] / 60:6.1f} min   "

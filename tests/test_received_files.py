@@ -222,6 +222,16 @@ def test_a_fifo_or_device_where_a_file_belongs_is_named_in_one_line(received, tm
     assert len(lines) == 1 and f"{path} is not a readable" in lines[0] and what in lines[0], lines
 
 
+def test_bench_names_a_fifo_among_a_reproduction_s_results(tmp_path):
+    from snn_arm import bench
+
+    fifo = tmp_path / "tiny" / "results.json"
+    fifo.parent.mkdir()
+    os.mkfifo(fifo)
+    with _watched(fifo), pytest.raises(ValueError, match=f"{fifo} is not a readable results file .a FIFO"):
+        bench._reproduction_time(tmp_path)
+
+
 # --- arrays declaring more than their spec holds -----------------------------------------
 
 def _plant(path, shape, zeros=0, name="return", others=True):
