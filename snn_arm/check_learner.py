@@ -55,7 +55,7 @@ def _episodes(env, learner, n: int, where: str) -> tuple[list, list]:
         actions.append(np.array(_validated(learner.act(observation), env.action_spec(), where)))
         return actions[-1]
     for _ in range(n):
-        play_episode(env, act, learner.observe)
+        play_episode(env, act, learners.observer(learner))
     return actions, observations
 
 

@@ -42,8 +42,10 @@ class LearnerFailed(ValueError):
 
 
 def play_episode(env, act, observe=None, first=None) -> dict:
-    """One episode: ``act(observation) -> action``; ``observe(reward, last)`` if learning.
-    ``first`` is the episode's first TimeStep when the caller has already reset ``env``."""
+    """One episode: ``act(observation) -> action``; ``observe(reward, last, next_observation)`` if
+    learning (``learners.observer``: the observation only where the time limit cut the episode off,
+    dm_env's LAST with discount > 0). ``first`` is the episode's first TimeStep when the caller has
+    already reset ``env``."""
     step = env.reset() if first is None else first
     total, steps = 0.0, 0
     while not step.last():
@@ -51,7 +53,8 @@ def play_episode(env, act, observe=None, first=None) -> dict:
         total += step.reward
         steps += 1
         if observe is not None:
-            observe(step.reward, step.last())
+            last = step.last()
+            observe(step.reward, last, step.observation if last and step.discount > 0 else None)
     task = env.task
     return {"return": total, "final_distance": task.distance_to_target(env.physics),
             "hit": task.target_hit(env.physics), "steps": steps, "wall_hit": bool(task.hit_wall)}
@@ -262,7 +265,7 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
     while True:
         try:
             with np.errstate(over="ignore", invalid="ignore"):  # a diverging learner is caught by name
-                result = play_episode(env, job.learner.act, job.learner.observe)
+                result = play_episode(env, job.learner.act, learners.observer(job.learner))
             now = time.perf_counter()
             job.spent(now - job.began)
             job.began = now
@@ -299,6 +302,7 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
     seeds = [run_seeds(spec, spec.methods[k], r)["env"] for k, r in todo]
     with batch_lib.Batch(spec.domain, spec.task, seeds, spec.task_kwargs, threads=threads) as arms:
         group = [Job.open(spec, k, r, out, arms.randoms[i]) for i, (k, r) in enumerate(todo)]
+        observers = [learners.observer(job.learner) for job in group]
         n = len(group)
         active, needs_reset = np.ones(n, bool), np.ones(n, bool)
         totals, steps = np.zeros(n), np.zeros(n, np.int64)
@@ -321,7 +325,7 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
                 for i in live:
                     last = bool(step.terminated[i] or step.truncated[i])
                     try:
-                        group[i].learner.observe(step.reward[i], last)
+                        observers[i](step.reward[i], last, arms.observation(i) if step.truncated[i] else None)
                     except Exception as error:  # noqa: BLE001 - named by job.failed
                         raise group[i].failed(error) from error
                     totals[i] += step.reward[i]

@@ -250,3 +250,82 @@ def test_interrupted_delayed_runs_resume_to_the_same_files(tmp_path, monkeypatch
     assert got.keys() == expected.keys()
     for key in expected:
         assert np.array_equal(expected[key], got[key]), key
+
+
+# --- a time limit is not a terminal state: the TD error bootstraps gamma V(s') there ---
+
+def test_vf_global_bootstraps_at_a_time_limit_cut_off_by_hand():
+    # The episode of test_vf_global_traces_by_hand, its last step cut off by the time limit in state 1.
+    network = _network(3, 1)
+    network.theta[:] = [[1.0, 0.0], [0.0, 2.0], [0.5, 0.0]]
+    learner = traces.VFGlobal(network, learners.EpsilonGreedy(0.0), alpha=0.1, gamma=0.9, lam=0.5, seed=0)
+    for s, r in ((0, 1.0), (1, 0.0)):
+        learner.act(_s(s))
+        learner.observe(r, last=False)
+    learner.act(_s(2))
+    # theta is now [[1.11025, 0], [0, 1.845], [0.5, 0]]; s' = 1 picks neuron 1: Q(s', a') = 1.845
+    learner.observe(2.0, last=True, next_observation=_s(1))
+    delta = 2.0 + 0.9 * 1.845 - 0.5                         # 3.1605, not the terminal 1.5
+    assert network.theta == pytest.approx(np.array([[1.11025 + 0.1 * delta * 0.2025, 0.0],
+                                                    [0.0, 1.845 + 0.1 * delta * 0.45],
+                                                    [0.5 + 0.1 * delta, 0.0]]))
+    assert not learner.traces.e.any()
+
+
+def test_actor_critic_bootstraps_at_a_time_limit_cut_off_by_hand():
+    # test_actor_critic_by_hand's episode, cut off after its second step in state 0.
+    network = _network(2, 1)
+    learner = learners.ActorCritic(network, learners.Softmax(1.0), alpha=0.1, alpha_critic=0.2, gamma=0.9, lam=0.5,
+                                   seed=3)
+    a0 = int(learner.act(_s(0))[0])
+    learner.observe(1.0, last=False)
+    a1 = int(learner.act(_s(1))[0])        # delta = 1: V(s0) = 0.2
+    learner.observe(2.0, last=True, next_observation=_s(0))
+    delta = 2.0 + 0.9 * 0.2 - 0.0          # r + gamma V(s') - V(s1), not the terminal 2
+    grad0, grad1 = np.eye(2)[a0] - 0.5, np.eye(2)[a1] - 0.5
+    assert learner.critic_weights[:, 0] == pytest.approx([0.2 + 0.2 * delta * 0.45, 0.2 * delta])
+    assert network.theta[0] == pytest.approx(0.1 * grad0 + 0.1 * delta * 0.45 * grad0)
+    assert network.theta[1] == pytest.approx(0.1 * delta * grad1)
+
+
+def test_gamma_0_rules_ignore_a_cut_off():
+    # gamma = 0 has nothing to bootstrap: the same weights with or without the next observation.
+    made = []
+    for next_observation in (None, _s(1)):
+        network = _network(2, 1)
+        learner = traces.VFGlobal(network, learners.Softmax(2.5), alpha=0.1, seed=5)
+        learner.act(_s(0))
+        learner.observe(-1.0, last=True, next_observation=next_observation)
+        made.append(network.theta.copy())
+    assert np.array_equal(*made) and made[0].any()
+
+
+class _Spy(traces.VFGlobal):
+    """VF global that notes, per step, whether the runner handed it the next observation."""
+
+    seen = []
+
+    def observe(self, reward, last, next_observation=None):
+        self.seen.append((last, next_observation is not None))
+        super().observe(reward, last, next_observation)
+
+
+@pytest.mark.parametrize("batched", [False, True], ids=["one env", "batched arms"])
+@pytest.mark.parametrize("domain, task, kwargs", [("navigate", "default", {"max_steps": 3}),
+                                                  ("reach", "constant", {"n_links": 3})])
+def test_the_runner_hands_the_next_observation_only_at_a_time_limit(tmp_path, monkeypatch, batched, domain, task,
+                                                                    kwargs):
+    monkeypatch.setitem(learners.REGISTRY, "spy", _Spy)
+    monkeypatch.setattr(_Spy, "seen", [])
+    data = dict(domain=domain, task=task, task_kwargs=kwargs, runs=1, episodes=6, seed=0, eval_every=6,
+                eval_episodes=1, methods=[{"name": "spy", "learner": "spy", "alpha": 0.001, "gamma": 0.9}])
+    spec = spec_lib.parse_spec(data, name="spy")
+    runner.run_spec(spec, tmp_path, workers=1, progress_bar=False, batched=batched)
+    run = np.load(tmp_path / "runs" / "spy" / "run_0.npz")
+    # a cut-off: navigate's third decision when the task did not end it (no wall, no target);
+    # reach's one decision always ends the task
+    cut = (run["steps"] == kwargs.get("max_steps", 0)) & ~run["wall_hit"] & ~run["hit"]
+    lasts = [given for last, given in _Spy.seen if last]
+    assert len(lasts) == spec.episodes and lasts == cut.tolist()
+    assert cut.any() == (domain == "navigate")
+    assert not any(given for last, given in _Spy.seen if not last)

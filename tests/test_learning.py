@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from runs import run, tiny
 
-from snn_arm import results, runner
+from snn_arm import learners, results, runner
 from snn_arm import spec as spec_lib
 
 # (learner, hyperparameters, episodes, the largest last-200 / first-100 distance ratio allowed)
@@ -24,7 +24,8 @@ def test_every_learner_learns(learner, params, episodes, ratio):
                                         methods=[{"learner": learner, **params}]))
         env = spec_lib.make_env(spec, seed)
         agent = spec_lib.make_learner(spec.methods[0], env, seed)
-        d = [runner.play_episode(env, agent.act, agent.observe)["final_distance"] for _ in range(episodes)]
+        observe = learners.observer(agent)
+        d = [runner.play_episode(env, agent.act, observe)["final_distance"] for _ in range(episodes)]
         assert np.mean(d[:100]) > 3.5, "untrained, the bits are uniformly random"
         assert np.mean(d[-200:]) < ratio * np.mean(d[:100]), (seed, np.mean(d[:100]), np.mean(d[-200:]))
 

@@ -1,7 +1,8 @@
 """The learners of thesis 4.2 (and ``vf_global_explore``, beyond it) behind one two-call interface.
 
     action = learner.act(observation)     # sample the network (or a CMA-ES candidate)
-    learner.observe(reward, last)         # learn from the step's reward (or keep it for later)
+    learner.observe(reward, last)         # learn from the step's reward (or keep it for later);
+                                          # at a time-limit cut-off, also next_observation= (``observer``)
 
 Every learner class declares its hyperparameters once, in ``PARAMS`` (default and check, see
 ``params``); table 5.1's values are the defaults. Learners are found by name through one door,
@@ -11,6 +12,8 @@ by name, and the spec checker reads ``PARAMS`` through ``resolve``.
 """
 
 from __future__ import annotations
+
+import inspect
 
 from snn_arm import checkpoint
 from snn_arm import network as net
@@ -27,7 +30,7 @@ from snn_arm.learners.reinforce_mc import ReinforceMC
 
 __all__ = ["ActorCritic", "CMAES", "EpsilonGreedy", "GROUP", "Hebbian", "MAX_FULL_COVARIANCE", "Param", "REGISTRY",
            "Reinforce", "ReinforceMC", "Softmax", "VFGlobal", "VFGlobalExplore", "VFLocal", "activation_of",
-           "available", "data_state", "describe", "greedy_policy", "learner_class", "make", "resolve"]
+           "available", "data_state", "describe", "greedy_policy", "learner_class", "make", "observer", "resolve"]
 
 # The learner classes loaded so far, by name (a test may plant one here).
 REGISTRY: dict[str, type] = {}
@@ -100,6 +103,18 @@ def data_state(learner) -> dict:
         raise ValueError(f"state() must return a dict, got {type(state).__name__}")
     checkpoint.flatten(state)
     return state
+
+
+def observer(learner):
+    """``observe(reward, last, next_observation)`` as the runner calls it. ``next_observation`` is
+    the observation a step led to when the time limit cut the episode off (last, yet the task did not
+    end: dm_env's discount > 0, Gymnasium's ``truncated``), else None. A learner whose ``observe``
+    takes a ``next_observation`` keyword receives it, to bootstrap gamma V(s') from; others are
+    called as ``observe(reward, last)``."""
+    observe = learner.observe
+    if "next_observation" in inspect.signature(observe).parameters:
+        return observe
+    return lambda reward, last, next_observation=None: observe(reward, last)
 
 
 def greedy_policy(learner, rng):

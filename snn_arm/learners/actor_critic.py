@@ -91,8 +91,11 @@ class ActorCritic:
         self._s = s
         return self.network.action(winners)
 
-    def observe(self, reward: float, last: bool) -> None:
-        T.learn_or_keep(self, reward - self.value(self._s), last)
+    def observe(self, reward: float, last: bool, next_observation=None) -> None:
+        delta = reward - self.value(self._s)
+        if next_observation is not None and self.gamma > 0:  # cut off by the time limit: bootstrap gamma V(s')
+            delta += self.gamma * self.value(self.network.state(next_observation))
+        T.learn_or_keep(self, delta, last)
         if last:
             self.critic_traces.clear()
             self.actor_traces.clear()

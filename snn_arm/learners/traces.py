@@ -9,7 +9,10 @@ SARSA(lambda) on the network's distributed Q (docs/delayed_rewards.md derives th
     e_ij <- 1 if s_i a_j = 1, else gamma lambda e_ij          (replacing traces)
     dtheta_ij = alpha delta_{p(j)} e_ij
 
-After the episode's last step Q(s', a') = 0. With gamma = lambda = 0 the trace is s_i a_j and
+After a step that ends the episode Q(s', a') = 0. A step cut off by the time limit did not end the
+task: there the runner hands ``observe`` the observation s' it led to, and delta bootstraps
+gamma Q(s', a') with a' sampled as the next ``act`` would (Pardo et al., "Time Limits in
+Reinforcement Learning", 2018). With gamma = lambda = 0 the trace is s_i a_j and
 delta is R - Q(s, a): eq. 4.5 and 4.8 exactly, updating at the same moment (the tests check
 it bit for bit).
 
@@ -145,11 +148,15 @@ class _TracedVF:
         self.traces.replace(step.s, step.a)
         return action
 
-    def observe(self, reward: float, last: bool) -> None:
+    def observe(self, reward: float, last: bool, next_observation=None) -> None:
         if self.network.hidden:
             return super().observe(reward, last)
         step = self._steps[0]
-        learn_or_keep(self, reward - self.q(step.u, step.a), last)
+        delta = reward - self.q(step.u, step.a)
+        if next_observation is not None and self.gamma > 0:  # cut off by the time limit: s' goes on
+            _, (following,) = self.network.forward(next_observation, self.choose)
+            delta += self.gamma * self.q(following.u, following.a)
+        learn_or_keep(self, delta, last)
         if last:
             self.traces.clear()
 
