@@ -261,11 +261,11 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
         return finished
     env = make_env(spec, run_seeds(spec, spec.methods[method_index], run)["env"])
     job = Job.open(spec, method_index, run, out, env.task.random)
-    clock = _Clock()
+    observe, clock = learners.observer(job.learner), _Clock()
     while True:
         try:
             with np.errstate(over="ignore", invalid="ignore"):  # a diverging learner is caught by name
-                result = play_episode(env, job.learner.act, learners.observer(job.learner))
+                result = play_episode(env, job.learner.act, observe)
             now = time.perf_counter()
             job.spent(now - job.began)
             job.began = now
