@@ -1,11 +1,12 @@
-"""The README's result tables, generated from committed result files (never typed by hand).
+"""The result tables of the README and of docs/results.md, generated from committed result files (never
+typed by hand).
 
-    python -m snn_arm.readme           # rewrite README.md's generated blocks
+    python -m snn_arm.readme           # rewrite the generated blocks of every page in PAGES
     python -m snn_arm.readme --check   # exit 1 if any block differs from what the files say
 
 A block sits between ``<!-- begin generated: NAME -->`` and ``<!-- end generated: NAME -->``;
 ``BLOCKS`` names the function that writes each one from files under the repository root.
-``tests/test_readme.py`` fails when the README and the files disagree.
+``tests/test_readme.py`` fails when a page and the files disagree.
 """
 
 from __future__ import annotations
@@ -30,6 +31,15 @@ def _json(root: pathlib.Path, path) -> dict:
 def _thesis_minutes(root: pathlib.Path) -> float:
     """The wall time of the committed report's thesis runs, in minutes."""
     return sum(_json(root, p.relative_to(root))["wall_time"] for p in (root / REPORT).glob("fig*/results.json")) / 60
+
+
+def verdicts(root: pathlib.Path) -> str:
+    """The thesis's claims and their verdicts alone, from the committed report (the README's table; the
+    evidence is in thesis_claims)."""
+    data = _json(root, REPORT / "verdicts.json")["thesis"]
+    lines = [f"From the committed report ({data['label']}):", "", "| | thesis claim | on MuJoCo |", "|---|---|---|"]
+    lines += [f"| {n} | {row['claim']} | {row['verdict']} |" for n, row in enumerate(data["claims"], 1)]
+    return "\n".join(lines)
 
 
 def thesis_claims(root: pathlib.Path) -> str:
@@ -171,8 +181,11 @@ def reliability(root: pathlib.Path) -> str:
     return "\n".join(lines)
 
 
-BLOCKS = {"thesis-claims": thesis_claims, "thesis-constant": thesis_constant, "beyond-claims": beyond_claims,
-          "bench": bench, "sweep-scaling": sweep_scaling, "leaderboard": leaderboard, "reliability": reliability}
+# The pages with generated blocks; every block of BLOCKS is on exactly one of them.
+PAGES = ("README.md", "docs/results.md")
+BLOCKS = {"verdicts": verdicts, "thesis-claims": thesis_claims, "thesis-constant": thesis_constant,
+          "beyond-claims": beyond_claims, "bench": bench, "sweep-scaling": sweep_scaling, "leaderboard": leaderboard,
+          "reliability": reliability}
 _BLOCK = re.compile(r"(<!-- begin generated: ([\w-]+) -->\n)(.*?)(<!-- end generated: \2 -->)", re.S)
 
 
@@ -181,29 +194,33 @@ def render(text: str, root: pathlib.Path = ROOT) -> str:
     def fill(match):
         name = match.group(2)
         if name not in BLOCKS:
-            raise ValueError(f"README block {name!r} has no generator; known: {', '.join(BLOCKS)}")
+            raise ValueError(f"generated block {name!r} has no generator; known: {', '.join(BLOCKS)}")
         return match.group(1) + BLOCKS[name](root) + "\n" + match.group(4)
     return _BLOCK.sub(fill, text)
 
 
 def block_names(text: str) -> list[str]:
-    """The generated blocks of a README text, in order."""
+    """The generated blocks of a page's text, in order."""
     return [m.group(2) for m in _BLOCK.finditer(text)]
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description="Rewrite (or --check) the README's generated result tables.")
-    parser.add_argument("--check", action="store_true", help="exit 1 if README.md differs from the files")
+    parser = argparse.ArgumentParser(description="Rewrite (or --check) the generated result tables of "
+                                     + " and ".join(PAGES) + ".")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a page differs from the files")
     args = parser.parse_args(argv)
-    path = ROOT / "README.md"
-    text = path.read_text()
-    new = render(text)
-    if args.check:
+    stale = []
+    for page in PAGES:
+        path = ROOT / page
+        text = path.read_text()
+        new = render(text)
         if new != text:
-            print("README.md is out of date: run `python -m snn_arm.readme`", file=sys.stderr)
-            return 1
-        return 0
-    path.write_text(new)
+            stale.append(page)
+            if not args.check:
+                path.write_text(new)
+    if args.check and stale:
+        print(f"{', '.join(stale)} out of date: run `python -m snn_arm.readme`", file=sys.stderr)
+        return 1
     return 0
 
 

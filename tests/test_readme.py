@@ -1,25 +1,59 @@
-"""The README's result tables say what the committed result files say; its command table, what the CLI takes."""
+"""The README is a front page; its tables and those of docs/results.md say what the committed result files say;
+its examples run; the command table (docs/cli.md) says what the CLI takes."""
 
 import argparse
 import pathlib
 import re
 
+import gymnasium as gym
 import pytest
 
 from snn_arm import cli, readme
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
 
 
-def test_the_readme_s_tables_are_generated_from_the_committed_files():
-    text = (ROOT / "README.md").read_text()
-    assert text.count("<!-- begin generated:") == text.count("<!-- end generated:")
-    assert sorted(readme.block_names(text)) == sorted(readme.BLOCKS)  # every block present, each once
-    assert readme.render(text) == text, "README.md is out of date: run `python -m snn_arm.readme`"
+def test_the_readme_is_a_front_page_of_at_most_150_lines():
+    assert len(README.splitlines()) <= 150
+
+
+def test_the_tables_are_generated_from_the_committed_files():
+    names = []
+    for page in readme.PAGES:
+        text = (ROOT / page).read_text()
+        assert text.count("<!-- begin generated:") == text.count("<!-- end generated:"), page
+        assert readme.render(text) == text, f"{page} is out of date: run `python -m snn_arm.readme`"
+        names += readme.block_names(text)
+    assert sorted(names) == sorted(readme.BLOCKS)  # every block on one page, once
+
+
+def test_the_readme_s_verdicts_are_the_report_s_claims_in_order(tmp_path):
+    (tmp_path / "renders/report").mkdir(parents=True)
+    (tmp_path / "renders/report/verdicts.json").write_text(
+        '{"thesis": {"label": "Quick run", "claims": [{"claim": "A beats B.", "verdict": "**holds**", "evidence": "1"},'
+        '{"claim": "C learns.", "verdict": "**does not hold**", "evidence": "2"}]}}')
+    assert readme.verdicts(tmp_path).splitlines() == [
+        "From the committed report (Quick run):", "", "| | thesis claim | on MuJoCo |", "|---|---|---|",
+        "| 1 | A beats B. | **holds** |", "| 2 | C learns. | **does not hold** |"]
+
+
+def test_the_readme_s_gymnasium_example_runs_and_its_ids_are_registered():
+    (example,) = re.findall(r"```python\n(.*?)```", README, re.S)
+    exec(example, {})  # an episode of navigate with random bits, as a reader would paste it
+    ids = set(re.findall(r"snn_arm/[\w-]+-v0", README))
+    assert ids and ids <= set(gym.registry), ids - set(gym.registry)
+
+
+def test_the_readme_s_plug_in_is_the_template_s_entry_point():
+    pyproject = (ROOT / "examples/learner_template/pyproject.toml").read_text()
+    (name,) = re.findall(r'^\[project\.entry-points\."snn_arm\.learners"\]\n(\w+) =', pyproject, re.M)
+    assert "pip install -e examples/learner_template" in README
+    assert f'learner = "{name}"' in README and f"check-learner {name}" in README
 
 
 def test_an_unknown_block_is_an_error():
-    with pytest.raises(ValueError, match="README block 'nope' has no generator"):
+    with pytest.raises(ValueError, match="generated block 'nope' has no generator"):
         readme.render("<!-- begin generated: nope -->\nx\n<!-- end generated: nope -->")
 
 
@@ -56,7 +90,8 @@ def test_a_claim_about_one_spec_says_how_many_runs_it_rests_on(tmp_path):
 
 
 def test_the_command_table_lists_every_command_and_flag():
-    rows = dict(re.findall(r"^\| `snn-arm ([\w-]+)(.*?)` \|", (ROOT / "README.md").read_text(), re.M))
+    assert "(docs/cli.md)" in README
+    rows = dict(re.findall(r"^\| `snn-arm ([\w-]+)(.*?)` \|", (ROOT / "docs/cli.md").read_text(), re.M))
     parser = cli.build_parser()
     commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
     assert sorted(rows) == sorted(commands)
@@ -67,5 +102,21 @@ def test_the_command_table_lists_every_command_and_flag():
 
 def test_the_readme_and_the_sweeps_page_install_ray_alike():
     install = re.compile(r"pip install [^\n`&]*\[ray\][^\s`]*")
-    assert set(install.findall((ROOT / "README.md").read_text())) == \
+    assert set(install.findall(README)) == \
         set(install.findall((ROOT / "docs" / "sweeps.md").read_text())) != set()
+
+
+def test_the_two_commands_are_there_verbatim_and_ci_runs_the_second():
+    commands = re.findall(r"```sh\n(.*?)\n```", README, re.S)[:2]
+    ci = (ROOT / ".ci/run").read_text().splitlines()[-1]
+    assert commands == ["python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/snn-arm reproduce --quick",
+                        'python3 -m venv .venv && .venv/bin/pip install ".[test]" && .venv/bin/python -m pytest'] == \
+        [commands[0], ci]
+
+
+@pytest.mark.parametrize("page", ["README.md", "docs/results.md", "docs/cli.md", "docs/README.md"])
+def test_every_link_of_the_front_pages_leads_to_a_file(page):
+    path = ROOT / page
+    targets = re.findall(r"\]\(([^)#\s]+)\)", path.read_text())
+    missing = [t for t in targets if "://" not in t and not (path.parent / t).exists()]
+    assert targets and not missing, missing
