@@ -5,7 +5,7 @@
 Every scenario runs the same small spec (2 methods x 2 runs of reach/binary, 3 links, long enough for six
 kills on a fast machine) into a fresh folder, plants its fault, resumes until the command succeeds, and
 compares every array of every run file with an uninterrupted run of the same spec. The table it prints
-(and the JSON it writes, from which the README's table is generated) counts the faults, the runs lost
+(and the JSON it writes, from which docs/results.md's table is generated) counts the faults, the runs lost
 and the arrays that differ.
 """
 

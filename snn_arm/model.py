@@ -10,7 +10,7 @@ joint behaves as an independent unit-inertia servo ``q'' = KP (q* - q) - DAMPING
 base stays ``CHAIN_INERTIA`` of the armature: joints do not push each other around),
 critically damped with natural frequency ``OMEGA``; the ``implicitfast`` integrator treats
 the damping implicitly, so a 5 ms step stays stable. The settling time this gives is
-measured by ``tests/test_model.py`` and documented in the README.
+measured by ``tests/test_model.py`` and documented in docs/tasks.md.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ def test_bench_prints_every_measurement(capsys, tmp_path):
     assert len(re.findall(r"^\s+\S+\s+(vf_global|reinforce|cma_es)\s", out, re.M)) >= 5
     assert re.search(r"a hidden-layer decision \(8 hidden populations\) costs \d+\.\d+ two-layer decisions", out)
     assert "Rendering" in out
-    # --json keeps the rows the README's bench table is generated from
+    # --json keeps the rows docs/results.md's bench table is generated from
     record = json.loads((tmp_path / "bench.json").read_text())
     assert [r["task"] for r in record["physics"]] == [r["task"] for r in record["vector"]] == \
         ["reach/constant", "navigate/default"]

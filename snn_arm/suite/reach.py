@@ -21,7 +21,7 @@ from snn_arm.suite import common
 VALUES = (np.pi / 2, np.pi, 3 * np.pi / 2, 2 * np.pi)
 # The physical targets: VALUES wrapped to (-pi, pi]; 2*pi is 0 and 3*pi/2 is -pi/2.
 TARGET_ANGLES = np.array([np.pi / 2, np.pi, -np.pi / 2, 0.0])
-SETTLE_TIME = 0.2  # s of physics per decision; see the settling measurement in the README
+SETTLE_TIME = 0.2  # s of physics per decision; see the settling measurement in docs/tasks.md
 N_STATE_BITS = 20
 HIT_RADIUS = 0.5  # link lengths
 
