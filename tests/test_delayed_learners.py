@@ -151,6 +151,23 @@ def test_gamma_zero_is_the_thesis_rule_bit_for_bit(name, thesis_rule, params):
     assert np.frombuffer(runs[0][1]).any()
 
 
+@pytest.mark.parametrize("name, thesis_rule", [("vf_global", hebbian.VFGlobal), ("vf_local", hebbian.VFLocal)])
+def test_the_traces_at_a_vanishing_gamma_are_the_thesis_rule_bit_for_bit(name, thesis_rule):
+    # gamma = 0 runs the thesis's rule itself; the traces' own arithmetic (replace, apply) must give
+    # the same bits where nothing is left to bootstrap: one-step episodes, gamma lambda = 0.
+    runs = []
+    params = {"alpha": 0.3, "beta": 1.5}
+    for make in (lambda n: learners.make(name, n, {**params, "gamma": 1e-300}, seed=7),
+                 lambda n: thesis_rule.create(n, learners.resolve(name, params), seed=7)):
+        network = _network(4, 3)
+        learner, rng = make(network), np.random.default_rng(5)
+        for _ in range(60):
+            learner.act(_s(int(rng.integers(4))))
+            learner.observe(float(rng.normal()), last=True)
+        runs.append(network.theta.tobytes())
+    assert runs[0] == runs[1] and np.frombuffer(runs[0]).any()
+
+
 @pytest.mark.parametrize("spec_file, episodes", [("tasks/fig5_12_navigate.toml", 20),
                                                  ("tasks/fig5_3_epsilon_greedy.toml", 300)])
 def test_thesis_specs_give_the_same_run_files_as_the_thesis_rules(spec_file, episodes, tmp_path, monkeypatch):

@@ -13,8 +13,8 @@ After a step that ends the episode Q(s', a') = 0. A step cut off by the time lim
 task: there the runner hands ``observe`` the observation s' it led to, and delta bootstraps
 gamma Q(s', a') with a' sampled as the next ``act`` would (Pardo et al., "Time Limits in
 Reinforcement Learning", 2018). With gamma = lambda = 0 the trace is s_i a_j and
-delta is R - Q(s, a): eq. 4.5 and 4.8 exactly, updating at the same moment (the tests check
-it bit for bit).
+delta is R - Q(s, a): eq. 4.5 and 4.8 exactly, updating at the same moment — so gamma = 0 runs
+hebbian's rule itself, without traces to keep (the tests check that the traces give the same bits).
 
 Replacing, not accumulating, traces: the state is the end effector's cell, and the arm
 stays in one cell for many decisions; an accumulating trace would grow towards
@@ -137,7 +137,7 @@ class _TracedVF:
 
     def act(self, observation):
         action = super().act(observation)
-        if self.network.hidden:  # gamma = 0 there: the one-step rule on each computation step, as hebbian's
+        if self.network.hidden or self.gamma == 0:  # the one-step rule, hebbian's: no trace to keep
             return action
         step = self._steps[0]
         if self._pending is not None:
@@ -149,7 +149,7 @@ class _TracedVF:
         return action
 
     def observe(self, reward: float, last: bool, next_observation=None) -> None:
-        if self.network.hidden:
+        if self.network.hidden or self.gamma == 0:  # eq. 4.5 / 4.8 themselves, the same bits as traces of 0
             return super().observe(reward, last)
         step = self._steps[0]
         delta = reward - self.q(step.u, step.a)
