@@ -60,11 +60,15 @@ def _export_models(args) -> int:
 
 
 def _run(args) -> int:
+    from snn_arm import results as results_lib
     from snn_arm import runner, suite
     from snn_arm import spec as spec_lib
 
     spec = spec_lib.load_spec(args.spec, runs=args.runs, episodes=args.episodes, seed=args.seed)
     out = pathlib.Path(args.out or pathlib.Path("results") / spec.name)
+    spec_lib.check_runnable(spec)
+    if args.resume and (out / "spec.json").exists():  # a folder recorded by snn_arm.gym.Recorder
+        spec_lib.check_runnable(results_lib.read_spec(out))
     with runner.interrupt_message(out):
         results = runner.run_spec(spec, out, workers=args.workers, resume=args.resume, batched=args.batched)
     score = suite.score(spec.domain)
@@ -95,7 +99,7 @@ def _sweep(args) -> int:
 def _leaderboard(args) -> int:
     from snn_arm import leaderboard
 
-    print(leaderboard.write(args.sweeps, args.results, args.out))
+    print(leaderboard.write(args.sweeps, args.results, args.out, run_folders=args.runs or ()))
     return 0
 
 
@@ -278,6 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results/leaderboard.md",
                    help="markdown file to write; its figure goes beside it (default: results/leaderboard.md; "
                         "--out renders/leaderboard.md updates the committed page)")
+    p.add_argument("--runs", nargs="+", metavar="DIR",
+                   help="also finished run folders (snn-arm run's, or an agent's recorded by snn_arm.gym.Recorder): "
+                        "each method a row beside the sweeps' rows of its task")
     p.set_defaults(func=_leaderboard)
 
     p = sub.add_parser("bench", help="measure settling, env.step against raw mj_step, learner and render cost")

@@ -1,6 +1,8 @@
 """``snn-arm leaderboard``: per task, every method at its spec's setting and at its best setting
 from a sweep, with 95 % confidence intervals, made from the sweeps' summaries (``sweep.json``,
-see ``snn_arm.sweep``) alone - nothing is re-run.
+see ``snn_arm.sweep``) alone - nothing is re-run. Run folders given with ``--runs`` (``snn-arm run``'s,
+or an agent's recorded by ``snn_arm.gym.Recorder``) add a row per method at its one setting (role
+``spec``), beside the sweeps' rows of the same task and budget (``folder_summary``).
 
 Per row: the mean over runs of the sweep's metric (final distance or return over the last 5 % of
 episodes) with a bootstrap interval; the success rate - runs whose final greedy policy hits the
@@ -23,7 +25,7 @@ import shlex
 
 import numpy as np
 
-from snn_arm import files, stats
+from snn_arm import files, results, stats, suite
 from snn_arm.report.thesis import HIT_CONSTANTLY
 from snn_arm import spec as spec_lib
 from snn_arm.sweep import METRICS, SUMMARY_FILE, read_summary
@@ -36,18 +38,19 @@ def figure_order(name: str):
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
 
 
-def load(sweeps_dir, results_dir) -> tuple[list[dict], list[str], list[tuple[str, str]]]:
+def load(sweeps_dir, results_dir, required: bool = True) -> tuple[list[dict], list[str], list[tuple[str, str]]]:
     """The summaries of the sweeps in ``sweeps_dir`` that have finished in ``results_dir/<sweep>``
-    (in figure order), the names of those not started, and of those in progress with how far each got."""
+    (in figure order), the names of those not started, and of those in progress with how far each got.
+    ``required``: no sweep file is an error (else: no sweeps)."""
     paths = sorted(pathlib.Path(sweeps_dir).glob("*.toml"), key=lambda p: figure_order(p.stem))
-    if not paths:
+    if not paths and required:
         raise FileNotFoundError(f"no sweep files in {sweeps_dir}: run from the repository root or pass --sweeps")
     found, missing, running = [], [], []
     for path in paths:
         if not spec_lib.FILE_NAME.fullmatch(path.stem):
             raise ValueError(f"{path}: a sweep's name (its file's name) must be letters, digits, '_', '.' or '-'")
         summary = pathlib.Path(results_dir) / path.stem / SUMMARY_FILE
-        data = read_summary(summary, path.stem) if summary.exists() else None
+        data = read_summary(summary) if summary.exists() else None
         if data is None:
             missing.append(path.stem)
         elif data.get("status") != "finished":
@@ -69,6 +72,37 @@ def progress(data: dict) -> str:
     if in_grid == len(grid) and data["sweep"].get("confirm"):
         return text + " finished, the confirmation stage on fresh seeds not yet"
     return text + " finished"
+
+
+def folder_summary(folder) -> dict:
+    """A finished run folder (``snn-arm run``'s, or an agent's recorded by ``snn_arm.gym.Recorder``) as a
+    sweep's summary in which each method is one configuration, its spec's setting: its rows are made
+    as a sweep's, from the numbers ``results.json`` holds (the same ones a sweep's summary copies)."""
+    out = pathlib.Path(folder)
+    path = out / "results.json"
+    if not path.exists():
+        raise FileNotFoundError(f"--runs {out}: no results.json, so not a finished run folder (its runs are "
+                                f"unfinished or diverged: snn-arm plot {shlex.quote(str(out))} says which)")
+    spec = results.summary_spec(out)
+    stored = files.read_json(path, "results file").get("methods")
+    metric = suite.score(spec.domain)
+    configurations, methods = [], {}
+    for method in spec.methods:
+        m = stored.get(method.name) if isinstance(stored, dict) else None
+        keys = (f"last5_{metric}_per_run", "last5_hit_rate_per_run", "first_greedy_hit_episode")
+        if not (isinstance(m, dict) and all(isinstance(m.get(k), list) and len(m[k]) == spec.runs for k in keys)):
+            raise ValueError(f"{path}: methods.{method.name} must hold {', '.join(keys)}, a value per run "
+                             f"({spec.runs}), as snn-arm's summary (results.summarise) writes them")
+        runs = results.load_runs(out, spec, method)  # checked against the spec; the final greedy hit rate
+        per_run = {metric: m[f"last5_{metric}_per_run"], "hit_rate": m["last5_hit_rate_per_run"],
+                   "final_greedy_hit_rate": [float(r["eval_hit_rate"][-1]) for r in runs],
+                   "first_greedy_hit": m["first_greedy_hit_episode"]}
+        configurations.append({"method": method.name, "folder": method.slug, "params": method.params,
+                               "runs": spec.runs, "seed": spec.seed, "episodes": spec.episodes, "status": "done",
+                               "per_run": per_run})
+        methods[method.name] = {"spec": method.slug, "best": None}
+    return {"sweep": {"name": str(out), "metric": metric, "spec": spec.to_dict()}, "status": "finished",
+            "methods": methods, "configurations": configurations}
 
 
 # --- rows ----------------------------------------------------------------------------
@@ -274,15 +308,17 @@ def figure(sections: dict, path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-def write(sweeps_dir, results_dir, out) -> pathlib.Path:
-    """Writes the leaderboard (markdown) to ``out`` and its figure beside it; returns ``out``."""
+def write(sweeps_dir, results_dir, out, run_folders=()) -> pathlib.Path:
+    """Writes the leaderboard (markdown) to ``out`` and its figure beside it; returns ``out``. The methods
+    of ``run_folders`` (``folder_summary``) are rows beside the sweeps' of the same task."""
     out = pathlib.Path(out)
-    summaries, missing, running = load(sweeps_dir, results_dir)
-    if not summaries:
+    folders = [folder_summary(folder) for folder in run_folders]  # every folder checked before any work
+    summaries, missing, running = load(sweeps_dir, results_dir, required=not folders)
+    if not summaries and not folders:
         names = ", ".join(missing + [name for name, _ in running])
         raise FileNotFoundError(f"no finished sweep in {results_dir} for the sweeps of {sweeps_dir} ({names}); run "
                                 f"`snn-arm sweep {sweeps_dir}/<name>.toml --out {results_dir}/<name>` first")
-    sections = _sections(summaries)
+    sections = _sections(summaries + folders)
     picture = figure(sections, out.with_suffix(FIGURE_SUFFIX))
     lines = ["# snn-arm leaderboard", "",
              "Every method per task (and training budget) at its spec's setting and at its best setting from a sweep "
@@ -294,7 +330,9 @@ def write(sweeps_dir, results_dir, out) -> pathlib.Path:
              "evaluation episode at which the greedy policy hit in every evaluation episode (a run that never did "
              "counts as later than any). *best of N (confirmed on fresh seeds)*: chosen among N configurations on "
              "the sweep's seeds, then run again with the confirmation seed beside the spec's setting, so that "
-             "neither row is measured on the seeds it was chosen on. Each row says how many runs it rests on.", "",
+             "neither row is measured on the seeds it was chosen on. Each row says how many runs it rests on."
+             + (" Rows whose sweep column names a folder come from that run folder (`--runs`), at its one setting."
+                if folders else ""), "",
              f"![leaderboard]({picture.name})", ""]
     for task, section in sections.items():
         lines += [f"## {_task_title(task)}", ""] + table_lines(section) + [""] + ranking_lines(section) + [""]
@@ -307,7 +345,8 @@ def write(sweeps_dir, results_dir, out) -> pathlib.Path:
     q = shlex.quote  # shell words, whatever the folders are called
     lines += [f"snn-arm sweep {q(f'{sweeps_dir}/{name}.toml')} --out {q(f'{results_dir}/{name}')}"
               for name in (s["sweep"]["name"] for s in summaries)]
-    lines += [f"snn-arm leaderboard --sweeps {q(str(sweeps_dir))} --results {q(str(results_dir))} --out {q(str(out))}",
-              "```", ""]
+    runs = "".join(f" {q(str(folder))}" for folder in run_folders)
+    lines += [f"snn-arm leaderboard --sweeps {q(str(sweeps_dir))} --results {q(str(results_dir))} --out {q(str(out))}"
+              + (f" --runs{runs}" if runs else ""), "```", ""]
     files.atomic_write(out, lambda f: f.write("\n".join(lines).encode()))
     return out

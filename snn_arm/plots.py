@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import re
+import sys
 
 import matplotlib
 
@@ -430,6 +431,10 @@ def make_figures(results_dir) -> list[pathlib.Path]:
     if spec.domain == "navigate":
         paths.append(distance_map_figure(spec, out / "distance_map.png"))
     for method in spec.methods:
+        if method.recorded:
+            print(f"{method.name}: recorded from an external agent, which has no weights: no weights, arm or "
+                  "trajectory figures", file=sys.stderr)
+            continue
         run = runs[method.slug][0]
         paths.append(weights_figure(spec, method, run, out / f"weights_{method.slug}.png"))
         if spec.domain == "navigate":

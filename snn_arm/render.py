@@ -429,6 +429,9 @@ def _render(args) -> int:
 
     # A run file's task_kwargs (a map, the bins of a dm_control task) shape its network: play on the same task.
     trained = trained_method(args.weights) if args.weights is not None else None
+    if trained is not None and trained[1].recorded:
+        raise ValueError(f"{args.weights}: {trained[1].name} was recorded from an external agent, which has no weights "
+                         "to play")
     same_task = trained is not None and (trained[0].domain, trained[0].task) == (args.domain, args.task)
     task_kwargs = {**(trained[0].task_kwargs if same_task else {}), "random": args.seed}
     env = suite.load(args.domain, args.task, task_kwargs=task_kwargs)

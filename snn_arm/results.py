@@ -4,7 +4,8 @@ Output folder of ``snn-arm run``::
 
     spec.json                    the resolved spec (checked again by --resume)
     runs/<method>/run_<r>.npz    per episode: return, final_distance, hit, steps, wall_hit;
-                                 greedy evaluations; weight snapshots; seeds; wall time
+                                 greedy evaluations; weight snapshots (none for an agent
+                                 recorded by snn_arm.gym.Recorder); seeds; wall time
     runs/<method>/run_<r>.ckpt   an unfinished run's state at an episode boundary (data only)
     runs/<method>/run_<r>.diverged.json   a run stopped by non-finite weights or returns
     results.json                 summary over runs (see ``summarise``)
@@ -91,22 +92,26 @@ def _n_evals(spec: Spec) -> int:
 
 def expected_arrays(spec: Spec, method: Method | None = None) -> dict[str, tuple]:
     """The arrays of a finished run file and their shapes (None: any length), for this spec and
-    method (by default its first; methods with a hidden layer have other weight shapes)."""
-    env = make_env(spec, 0)
-    weights = make_learner(method or spec.methods[0], env, 0).weights.shape
-    n_snap = len({n for n in (1, 10, 100, 1000) if n <= spec.episodes} | {spec.episodes})
+    method (by default its first; methods with a hidden layer have other weight shapes). A method
+    recorded from an external agent (``snn_arm.gym.Recorder``) has no network: no weight snapshots
+    and no populations."""
+    method = method or spec.methods[0]
     shapes = {k: (spec.episodes,) for k in FIELDS}
     shapes.update(eval_episode=(_n_evals(spec),), eval_distance=(_n_evals(spec),), eval_hit_rate=(_n_evals(spec),),
-                  snapshot_episodes=(n_snap,), snapshots=(n_snap, *weights), state_population_names=(None,),
-                  state_population_starts=(None,), state_population_sizes=(None,), action_population_size=(),
                   seeds=(3,), wall_time=())
+    if method.recorded:
+        return shapes
+    weights = make_learner(method, make_env(spec, 0), 0).weights.shape
+    n_snap = len({n for n in (1, 10, 100, 1000) if n <= spec.episodes} | {spec.episodes})
+    shapes.update(snapshot_episodes=(n_snap,), snapshots=(n_snap, *weights), state_population_names=(None,),
+                  state_population_starts=(None,), state_population_sizes=(None,), action_population_size=())
     return shapes
 
 
 def max_file_bytes(spec: Spec, method: Method) -> int:
     """The most a run file or checkpoint of this spec and method holds, with room to spare: a file from
     someone else declaring more is refused before it is read (``checkpoint.load``)."""
-    weights = make_learner(method, make_env(spec, 0), 0).weights.size * 8
+    weights = 0 if method.recorded else make_learner(method, make_env(spec, 0), 0).weights.size * 8
     # per episode: its log, a greedy evaluation, and a learner's record (CMA-ES: a sampler state, about
     # 0.5 kB, per generation of at least one episode)
     per_episode = BYTES_PER_EPISODE + 3 * 8 + 4096
@@ -156,10 +161,10 @@ def load_runs(out, spec: Spec, method: Method) -> list[dict]:
         if marker.exists():
             raise ValueError(files.read_json(marker, "divergence record")["message"])
         if not path.exists():
-            raise FileNotFoundError(
-                f"{path.relative_to(out).as_posix()} missing: the run is unfinished; resume it with `snn-arm run "
-                f"tasks/{spec.name}.toml --out {out} --runs {spec.runs} --episodes {spec.episodes} "
-                f"--seed {spec.seed} --resume`")
+            how = ("record it with snn_arm.gym.Recorder" if method.recorded else f"resume it with `snn-arm run "
+                   f"tasks/{spec.name}.toml --out {out} --runs {spec.runs} --episodes {spec.episodes} "
+                   f"--seed {spec.seed} --resume`")
+            raise FileNotFoundError(f"{path.relative_to(out).as_posix()} missing: the run is unfinished; {how}")
         result.append(read_run(path, spec, expected, max_bytes))
     return result
 

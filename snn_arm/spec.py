@@ -6,6 +6,10 @@ result): ``seed`` and the run number fix the task's randomness (the state sequen
 all methods of that run, so they compare on the same states) and the greedy evaluation's;
 ``seed``, the run and the method's name fix the learner's (winner-take-all sampling and
 CMA-ES's candidates). Nothing depends on the worker count or on interruptions.
+
+A method whose learner is ``external`` was recorded from an agent outside snn-arm
+(``snn_arm.gym.Recorder``): its params are free-form descriptions, it has no learner or weights,
+and snn-arm reads its run files but cannot run it (``check_runnable``).
 """
 
 from __future__ import annotations
@@ -21,10 +25,12 @@ import numpy as np
 from snn_arm import checks, suite
 from snn_arm import learners as learners_lib
 from snn_arm import network as net
+from snn_arm.learners.plugins import EXTERNAL
 
 # Names from files end up in folder names, messages, markdown tables and shell lines: plain text only.
 FILE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")          # a spec's or sweep's name (its file's stem)
 METHOD_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9 _.,+()-]*")   # e.g. "VF global, hidden 8 (thesis)"
+EXTERNAL_REFUSAL = "recorded from an external agent; snn-arm cannot run it"
 _SPEC_KEYS = {"title", "figure", "domain", "task", "task_kwargs", "runs", "episodes", "seed", "eval_every",
               "eval_episodes", "methods"}
 
@@ -34,6 +40,11 @@ class Method:
     name: str
     learner: str
     params: dict
+
+    @property
+    def recorded(self) -> bool:
+        """Recorded from an agent outside snn-arm: no learner, no weights in its run files."""
+        return self.learner == EXTERNAL
 
     @property
     def slug(self) -> str:
@@ -146,6 +157,8 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
         known = field is not None and (field.group(1) in task_kwargs or field.group(1) == "grid")
         raise SpecError(f"task_kwargs.{message}" if known else f"task_kwargs: {message}") from None
     for k, method in enumerate(spec.methods):
+        if method.recorded:
+            continue
         try:
             make_learner(method, env, 0)
         except ValueError as error:
@@ -161,7 +174,8 @@ def _method(m, where: str, episodes: int) -> Method:
         raise SpecError(f"{where}: must be a table with a learner and its hyperparameters")
     learner = m.get("learner")
     try:
-        learners_lib.learner_class(learner)  # an installed learner (built-in or plug-in), or one line why not
+        if learner != EXTERNAL:
+            learners_lib.learner_class(learner)  # an installed learner (built-in or plug-in), or one line why not
     except ValueError as error:
         raise SpecError(f"{where}.learner: {error}") from None
     name = m.get("name", learner)
@@ -169,12 +183,33 @@ def _method(m, where: str, episodes: int) -> Method:
         raise SpecError(f"{where}.name: must be a string with a letter or digit first, then only letters, digits, "
                         f"spaces or _ . , + ( ) - (it names the method's folder and rows), got {name!r}")
     params = {key: value for key, value in m.items() if key not in ("name", "learner")}
+    if learner == EXTERNAL:
+        return Method(name, learner, _descriptive(params, where))
     try:
         params = learners_lib.resolve(learner, params, where)
         check_schedule(params, episodes, where)
     except ValueError as error:
         raise SpecError(str(error)) from None
     return Method(name, learner, params)
+
+
+def _descriptive(params: dict, where: str) -> dict:
+    """An external agent's params: a description for the tables (a value each: text, a number, a
+    true/false or a flat list of them), which nothing in snn-arm acts on."""
+    for key, value in params.items():
+        items = value if isinstance(value, list) else [value]
+        if not (key.isidentifier() and all(isinstance(v, (str, bool, int)) or isinstance(v, float) and np.isfinite(v)
+                                           for v in items)):
+            raise SpecError(f"{where}.{key}: an external agent's params describe it: each must be a name whose value "
+                            f"is text, a finite number, a boolean or a flat list of them, got {value!r}")
+    return params
+
+
+def check_runnable(spec: Spec) -> None:
+    """SpecError (one line) when a method of ``spec`` was recorded from an external agent."""
+    for k, method in enumerate(spec.methods):
+        if method.recorded:
+            raise SpecError(f"methods[{k}] ({method.name}): learner {EXTERNAL!r}: {EXTERNAL_REFUSAL}")
 
 
 def check_schedule(params: dict, episodes: int, where: str) -> None:
@@ -200,6 +235,8 @@ def make_env(spec: Spec, seed):
 
 
 def make_learner(method: Method, env, seed):
+    if method.recorded:
+        raise ValueError(f"method {method.name!r} (learner {EXTERNAL!r}): {EXTERNAL_REFUSAL}")
     network = net.Network.from_env(env)
     return learners_lib.make(method.learner, network, method.params, seed=seed)
 

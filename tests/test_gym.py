@@ -281,8 +281,9 @@ def test_registration_covers_every_task():
     for name in IDS:
         spec = gym.spec(name)
         assert spec.entry_point == "snn_arm.gym.env:ArmEnv"
-        assert spec.vector_entry_point == ("snn_arm.gym.vector:ArmVectorEnv" if name in ARM_IDS else None)
-    assert len(ARM_IDS) == 7 + 4 and len(IDS) > len(ARM_IDS)  # reach + navigate; dm_control's vectorize with "sync"
+        assert spec.vector_entry_point == ("snn_arm.gym.vector:ArmVectorEnv" if name in ARM_IDS
+                                           else "snn_arm.gym:sync_vector_env")
+    assert len(ARM_IDS) == 7 + 4 and len(IDS) > len(ARM_IDS)  # reach + navigate; dm_control's: SyncVectorEnv
 
 
 def test_dm_control_tasks_observe_their_populations_and_report_the_raw_floats():

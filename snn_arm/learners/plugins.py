@@ -23,6 +23,9 @@ THESIS = ("cma_es", "reinforce", "vf_local", "vf_global")  # listed first, in th
 # What every learner class has (docs/learners.md, "The contract"); ``weights`` and ``network`` are
 # checked on an instance, they may be set by the constructor.
 METHODS = ("create", "act", "observe", "state", "restore")
+# The learner of a method recorded from an agent outside snn-arm (snn_arm.gym.Recorder, snn_arm.spec):
+# a name no plug-in may take.
+EXTERNAL = "external"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +95,9 @@ def load(entry: Entry):
     """The learner class an entry point names, checked; ValueError naming the plug-in if it cannot be
     imported or breaks the contract."""
     where = f"learner {entry.name!r} ({entry.origin})"
+    if entry.name == EXTERNAL:
+        raise ValueError(f"{where}: the name {EXTERNAL!r} is reserved for agents recorded by snn_arm.gym.Recorder; "
+                         "rename the entry point")
     if entry.others:
         raise ValueError(f"learner {entry.name!r} is declared by {entry.package} and by {', '.join(entry.others)}; "
                          "uninstall one of them")
