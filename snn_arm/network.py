@@ -91,7 +91,8 @@ def _check_size(observation_spec, action_spec, hidden: int) -> None:
     n_state = sum(_neurons(s) for s in observation_spec.values() if np.issubdtype(s.dtype, np.integer))
     n_action, h = _neurons(action_spec), HIDDEN_POPULATION_SIZE * hidden
     entries = checks.MEMORY / 2 / (RUN_COPIES * 8)  # the weights that fit
-    what = f"a network of ({n_state} state + {h} hidden) x ({h} hidden + {n_action} action) weights, {RUN_COPIES} copies"
+    what = (f"a network of ({n_state} state + {h} hidden) x ({h} hidden + {n_action} action) weights, "
+            f"{RUN_COPIES} copies")
     if hidden and n_state * n_action <= entries:
         # (n_state + h) (h + n_action) <= entries, solved for h
         most = (math.sqrt((n_state - n_action) ** 2 + 4 * entries) - n_state - n_action) / 2

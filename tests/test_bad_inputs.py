@@ -146,9 +146,11 @@ def nan_run():
     (summary(configurations=[entry(mean="1.0")]), ["configurations[0].mean[0]: must be a finite number, got '1.0'"]),
     (summary(configurations=[nan_run()]), ["configurations[0].per_run.final_distance[1]: must be a finite number, "
                                            "got nan"]),
-    (summary(configurations=[{**entry(), "runs": 3}]), ["configurations[0].per_run.final_distance: must be a list of 3"]),
+    (summary(configurations=[{**entry(), "runs": 3}]),
+     ["configurations[0].per_run.final_distance: must be a list of 3"]),
     (summary(configurations=[entry(method="<script>x</script>")]), ["configurations[0].method: must be a method name"]),
-    ({**summary(), "sweep": {**summary()["sweep"], "name": "s\nrm -rf ~"}}, ["sweep.name: must be 's', its folder's"]),
+    ({**summary(), "sweep": {**summary()["sweep"], "name": "s\nrm -rf ~"}},
+     ["sweep.name: must be a name of letters, digits"]),
 ])
 def test_a_malformed_sweep_summary_is_named_with_its_field(tmp_path, capsys, data, words):
     (tmp_path / "sweeps").mkdir()

@@ -366,10 +366,9 @@ def confirm_configurations(sweep: Sweep, grid: list[dict]) -> list[Configuration
 PER_RUN = ("final_distance", "return", "hit_rate", "final_greedy_hit_rate", "first_greedy_hit", "wall_time")
 
 
-def read_summary(path, name: str | None = None) -> dict:
+def read_summary(path) -> dict:
     """A sweep.json, checked before anything reads it (``--resume``, the leaderboard): ValueError
-    naming the file and the field that is missing or wrong, and what is allowed. ``name``: the
-    sweep's expected name (its folder's)."""
+    naming the file and the field that is missing or wrong, and what is allowed."""
     data = files.read_json(path, "sweep summary")
 
     def need(ok, where, allowed, value):
@@ -397,9 +396,8 @@ def read_summary(path, name: str | None = None) -> dict:
     need(data["status"] in ("running", "finished"), "status", "'running' or 'finished'", data["status"])
     finished = data["status"] == "finished"
     sweep = table(data["sweep"], "sweep", ("name", "metric", "spec") if finished else ("name", "configurations"))
-    need(isinstance(sweep["name"], str) and spec_lib.FILE_NAME.fullmatch(sweep["name"])
-         and (name is None or sweep["name"] == name), "sweep.name",
-         f"{name!r}, its folder's name" if name else "letters, digits, '_', '.' or '-'", sweep["name"])
+    need(isinstance(sweep["name"], str) and spec_lib.FILE_NAME.fullmatch(sweep["name"]), "sweep.name",
+         "a name of letters, digits, '_', '.' or '-' (a sweep file's)", sweep["name"])
     if finished:
         need(sweep["metric"] in METRICS, "sweep.metric", f"one of {', '.join(METRICS)}", sweep["metric"])
         spec = table(sweep["spec"], "sweep.spec", ("domain", "task", "task_kwargs"))
