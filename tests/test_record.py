@@ -28,8 +28,12 @@ def env_seed(seed, run, which):
     return int(np.random.SeedSequence([seed, run, which]).generate_state(1)[0])
 
 
+INTO_A_WALL = np.tile([1, 0], 10).astype(np.int8)  # navigate/default: this action hits a wall at the 4th decision
+
+
 def random_agent(out):
-    """A random agent on navigate: what its loop saw, per run and episode."""
+    """A random agent on navigate (every other episode it plays INTO_A_WALL): what its loop saw, per run and
+    episode."""
     seen = []
     with Recorder(out, "snn_arm/navigate-default-v0", method="random bits", params={"kind": "uniform"},
                   **NAVIGATE) as recorder:
@@ -37,11 +41,12 @@ def random_agent(out):
             env = recorder.env(run, policy=lambda observation: np.zeros(20, np.int8))
             env.action_space.seed(run)
             episodes = []
-            for _ in range(recorder.spec.episodes):
+            for episode in range(recorder.spec.episodes):
                 env.reset()
                 total, steps, done = 0.0, 0, False
                 while not done:
-                    _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+                    action = INTO_A_WALL if episode % 2 else env.action_space.sample()
+                    _, reward, terminated, truncated, info = env.step(action)
                     total, steps, done = total + reward, steps + 1, terminated or truncated
                 episodes.append({"return": total, "steps": steps, "reward": reward, "truncated": truncated, **info})
             env.close()
@@ -65,8 +70,8 @@ def test_a_random_agent_is_recorded_as_its_loop_saw_it_and_read_by_plot_and_the_
         assert r["steps"].tolist() == [e["steps"] for e in episodes]
         assert r["final_distance"].tolist() == [e["distance"] for e in episodes]
         assert r["hit"].tolist() == [e["hit"] for e in episodes]
-        assert r["wall_hit"].tolist() == [e["reward"] == -10 for e in episodes]  # navigate's wall penalty
-        assert all(e["truncated"] == (e["steps"] == 10) for e in episodes)
+        assert r["wall_hit"].tolist() == [e["reward"] == -10 for e in episodes] == [False, True] * 2  # its penalty
+        assert [e["truncated"] for e in episodes] == [e["steps"] == 10 for e in episodes]
         assert r["eval_episode"].tolist() == [2, 4]
         assert r["eval_distance"].tolist() == [greedy["distance"]] * 2
         assert r["eval_hit_rate"].tolist() == [float(greedy["hit"])] * 2
