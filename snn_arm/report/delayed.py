@@ -30,7 +30,8 @@ RETURN_TARGETS = {("cartpole", "balance"): 900.0, ("cartpole", "swingup"): 500.0
 RULES = f"""\
 - A *new learner* is a method with gamma > 0 (VF local/global with traces), the actor-critic or REINFORCE with
   Monte Carlo returns; the *thesis's rules* are the gamma = 0 ones. The best new learner of a spec is the one with the
-  most reliable runs (navigate), the highest mean hit rate (maze) or the highest mean return (dm_control).
+  most reliable runs (navigate) or the highest mean return (dm_control; the best method when no new learner ran);
+  the maze's goal asks what any method reaches, so there the best method is the one with the highest mean hit rate.
 - *Sparse navigation* (navigate specs with the sparse reward): a run is reliable when its sampled episodes hit the
   target in at least {NAVIGATE_HITS:.0%} of its last 5 % of episodes; the target is met when at least
   {NAVIGATE_RUNS:.0%} of the best new learner's runs are reliable, with at least {NAVIGATE_MIN_RUNS} runs of at most
