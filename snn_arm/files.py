@@ -42,8 +42,8 @@ def atomic_write(path: pathlib.Path, write) -> None:
     except BaseException as error:
         with contextlib.suppress(OSError):
             tmp.unlink(missing_ok=True)
-        if isinstance(error, OSError):
-            raise OSError(f"cannot write {path}: {error.strerror or error}") from None
+        if isinstance(error, OSError):  # of its kind (FileExistsError, ...), naming the file
+            raise type(error)(f"cannot write {path}: {error.strerror or error}") from None
         raise
 
 
