@@ -17,6 +17,7 @@ import pathlib
 import signal
 import sys
 import time
+from typing import NoReturn
 
 import numpy as np
 
@@ -157,13 +158,13 @@ class Job:
             return "done"
         return None
 
-    def failed(self, error: Exception) -> Exception:
-        """What to raise for ``error`` raised mid-run: a file system error as it is, else one line
-        naming the method, run, episode and learner (a plug-in's bug must not read as snn-arm's)."""
+    def fail(self, error: Exception) -> NoReturn:
+        """Raises for ``error`` raised mid-run: a file system error as it is, else one line naming
+        the method, run, episode and learner (a plug-in's bug must not read as snn-arm's)."""
         if isinstance(error, (OSError, Interrupted, LearnerFailed)):
-            return error
-        return LearnerFailed(f"{self.method.name} run {self.run} failed after {self.episode} episodes: learner "
-                             f"{learners.describe(self.method.learner)} raised {type(error).__name__}: {error}")
+            raise error  # not "from error": an exception that is its own cause sends Ray Tune into a loop
+        why = f"learner {learners.describe(self.method.learner)} raised {type(error).__name__}: {error}"
+        raise LearnerFailed(f"{self.method.name} run {self.run} failed after {self.episode} episodes: {why}") from error
 
     def report_progress(self, progress) -> None:
         progress(self.episode - self.reported)
@@ -178,7 +179,7 @@ class Job:
         try:
             state = learners.data_state(self.learner)
         except Exception as error:  # noqa: BLE001 - named by self.failed
-            raise self.failed(error) from error
+            self.fail(error)
         checkpoint.save(self.ckpt, {
             "episode": np.array(self.episode), "elapsed": np.array(self.elapsed), "log": self.log,
             "evals": np.array(self.evals, float).reshape(-1, 3),
@@ -271,7 +272,7 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
             job.began = now
             status = job.record(result, progress)
         except Exception as error:  # noqa: BLE001 - named by job.failed
-            raise job.failed(error) from error
+            job.fail(error)
         if status is not None:
             return status
         if clock.check_due(now):
@@ -319,7 +320,7 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
                 try:
                     actions[i] = group[i].learner.act(arms.observation(i))
                 except Exception as error:  # noqa: BLE001 - named by job.failed
-                    raise group[i].failed(error) from error
+                    group[i].fail(error)
             with np.errstate(over="ignore", invalid="ignore"):
                 step = arms.step(actions, active)
                 for i in live:
@@ -327,7 +328,7 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
                     try:
                         observers[i](step.reward[i], last, arms.observation(i) if step.truncated[i] else None)
                     except Exception as error:  # noqa: BLE001 - named by job.failed
-                        raise group[i].failed(error) from error
+                        group[i].fail(error)
                     totals[i] += step.reward[i]
                     steps[i] += 1
                     needs_reset[i] = last
@@ -341,7 +342,7 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
                     status = job.record({"return": totals[i], "final_distance": step.distance[i], "hit": bool(
                         step.hit[i]), "steps": int(steps[i]), "wall_hit": bool(step.wall[i])}, progress)
                 except Exception as error:  # noqa: BLE001 - named by job.failed
-                    raise job.failed(error) from error
+                    job.fail(error)
                 if status is None and (stopping or checkpoint_due[i]):
                     job.save_checkpoint()
                     checkpoint_due[i] = False
