@@ -194,8 +194,10 @@ def _add_learner_commands(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from snn_arm import render  # imports no MuJoCo: the command is there even when GL is broken
-    from snn_arm import suite  # loads MuJoCo with rendering disabled if the GL backend is broken (snn_arm.gl)
+    from snn_arm import (
+        render,  # imports no MuJoCo: the command is there even when GL is broken
+        suite,  # loads MuJoCo with rendering disabled if the GL backend is broken (snn_arm.gl)
+    )
 
     tasks = {}  # render's help names the registry's domains and tasks
     for domain, task in suite.ALL_TASKS:

@@ -26,8 +26,8 @@ import shlex
 import numpy as np
 
 from snn_arm import files, results, stats, suite
-from snn_arm.report.thesis import HIT_CONSTANTLY
 from snn_arm import spec as spec_lib
+from snn_arm.report.thesis import HIT_CONSTANTLY
 from snn_arm.sweep import METRICS, SUMMARY_FILE, read_summary
 
 FIGURE_SUFFIX = ".png"

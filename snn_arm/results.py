@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import importlib.metadata
 import math
-import os
 import pathlib
 import platform
 
 import numpy as np
 
-from snn_arm import checkpoint, files
+from snn_arm import checkpoint, checks, files
 from snn_arm.spec import Method, Spec, make_env, make_learner
 
 FIELDS = ("return", "final_distance", "hit", "steps", "wall_hit")
@@ -175,11 +174,10 @@ BYTES_PER_EPISODE = sum(np.dtype(t).itemsize for t in DTYPES.values())
 def check_memory(spec: Spec, workers: int) -> None:
     """ValueError (before any work) when the per-episode logs of the jobs running at once would
     not fit in half of this machine's memory."""
-    need = 3 * BYTES_PER_EPISODE * spec.episodes * min(workers, len(spec.methods) * spec.runs)  # log, checkpoint, file
-    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    if need > have / 2:
-        raise ValueError(f"episodes: {spec.episodes} episodes per run need {need / 2**30:.3g} GiB of logs in "
-                         f"memory ({workers} at once); this machine has {have / 2**30:.3g} GiB")
+    at_once = min(workers, len(spec.methods) * spec.runs)
+    checks.fits_memory(3 * BYTES_PER_EPISODE * spec.episodes * at_once,  # log, checkpoint, file
+                       "episodes", f"the logs of {at_once} runs of {spec.episodes} episodes at once",
+                       "fewer episodes or --workers")
 
 
 def last5_episodes(spec: Spec) -> int:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from runs import arrays, assert_same_arrays, stop_after
 
-from snn_arm import cli, learners, leaderboard, results, runner
+from snn_arm import cli, leaderboard, learners, results, runner
 from snn_arm import spec as spec_lib
 
 TEMPLATE = pathlib.Path(__file__).parents[1] / "examples" / "learner_template"

@@ -27,7 +27,6 @@ from snn_arm.learners.params import Param
 from snn_arm.learners.plugins import GROUP
 from snn_arm.learners.reinforce_mc import ReinforceMC
 
-
 __all__ = ["ActorCritic", "CMAES", "EpsilonGreedy", "GROUP", "Hebbian", "MAX_FULL_COVARIANCE", "Param", "REGISTRY",
            "Reinforce", "ReinforceMC", "Softmax", "VFGlobal", "VFGlobalExplore", "VFLocal", "activation_of",
            "available", "data_state", "describe", "greedy_policy", "learner_class", "make", "observer", "resolve"]

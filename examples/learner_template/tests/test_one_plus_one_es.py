@@ -6,8 +6,7 @@ import numpy as np
 from dm_env import specs
 from one_plus_one_es import OnePlusOneES
 
-from snn_arm import checkpoint
-from snn_arm import learners
+from snn_arm import checkpoint, learners
 from snn_arm import network as net
 
 
