@@ -220,6 +220,7 @@ def test_progress_counts_every_episode_once(tmp_path, monkeypatch):
 def test_a_spec_too_big_for_memory_is_refused_before_any_work(tmp_path):
     # 5e8 episodes pass the time bound; their logs (22 bytes an episode, three copies) need ~31 GiB
     spec = spec_lib.parse_spec(tiny(), name="tiny", episodes=5 * 10 ** 8)
-    with pytest.raises(ValueError, match=r"episodes: the logs of 1 runs of 500000000 episodes at once would take 30.7 GiB"):
+    with pytest.raises(ValueError, match=r"episodes: the logs of 1 runs of 500000000 episodes at once would take "
+                                         r"30.7 GiB"):
         runner.run_spec(spec, tmp_path / "out", workers=1, progress_bar=False)
     assert not (tmp_path / "out").exists()
