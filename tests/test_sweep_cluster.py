@@ -24,7 +24,7 @@ pytest.importorskip("ray")
 from snn_arm.sweep import ray_tune  # noqa: E402 - needs Ray
 
 RAY = os.path.join(os.path.dirname(sys.executable), "ray")  # the ray command of this Python's environment
-EPISODES = 4000  # a job of a few seconds on a Ray worker
+EPISODES = 6000  # a job of a second or two on a Ray worker
 SPEC = f"""domain = "reach"
 task = "constant"
 runs = 2
@@ -80,6 +80,19 @@ def _session(sid):
     return pids
 
 
+def _jobs_running(sid):
+    """How many of a node's Ray workers run a job: are in a trial's train() (Ray titles a worker
+    process after what it runs)."""
+    count = 0
+    for pid in _session(sid):
+        try:
+            with open(f"/proc/{pid}/cmdline") as f:
+                count += f.read().startswith("ray::ImplicitFunc.train")
+        except OSError:
+            continue
+    return count
+
+
 def _kill_sessions(*sids):
     for sid in sids:
         for pid in _session(sid):
@@ -117,7 +130,7 @@ class Nodes:
         for proc in (head, worker):
             output, _ = proc.communicate(timeout=120)
             assert proc.returncode == 0, output
-        self.worker = worker.pid
+        self.head, self.worker = head.pid, worker.pid
 
     def _start(self, name, *options):
         ports = [f"--dashboard-agent-listen-port={_free_port()}", f"--metrics-export-port={_free_port()}"]
@@ -203,37 +216,42 @@ def test_a_sweep_that_loses_a_node_says_resume_and_resumes_to_the_files_of_an_un
     sweep_file = _files(tmp_path / "files")
     out = tmp_path / "out"
     proc = nodes.sweep(sweep_file, out)
-    # Two checkpoints at once: two jobs running, one on each node (1 CPU each).
-    _wait_for(lambda: len(list(out.rglob("*.ckpt"))) >= 2, timeout=120, proc=proc)
+    # The worker runs a job that has checkpointed: it runs one, and every running job has a
+    # checkpoint (a job's checkpoint is removed as it finishes).
+    def worker_job_checkpointed():
+        running = [_jobs_running(sid) for sid in (nodes.head, nodes.worker)]
+        return running[1] and len(list(out.rglob("*.ckpt"))) >= sum(running)
+
+    _wait_for(worker_job_checkpointed, timeout=120, proc=proc)
     _kill_sessions(nodes.worker)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 1, stderr
     lines = _lines(stderr)
     assert len(lines) == 1, stderr
     match = re.fullmatch(r"(\d) of 4 jobs lost their Ray worker \(its node died, or it was killed or ran out of "
-                         r"memory; the first: (grid/vf_global/alpha_0\.0[14]) run ([01])\): finished runs and "
+                         r"memory; the first: grid/vf_global/alpha_0\.0[14] run [01]\): finished runs and "
                          rf"checkpoints are kept in {re.escape(str(out))}; continue with --resume", lines[0])
     assert match, lines[0]
-    lost = int(match[1])
     kept = _finished(out)
-    assert len(kept) == 4 - lost
-    # The lost job lost only what it did since its last checkpoint.
-    checkpoint = out / match[2] / f"runs/vf_global/run_{match[3]}.ckpt"
-    assert 0 < int(np.load(checkpoint)["episode"]) < EPISODES
+    assert len(kept) == 4 - int(match[1]), lines[0]
+    # The job killed while it ran lost only what it did since its last checkpoint (another job Ray
+    # placed on the dead node before it knew may have none).
+    episodes = [int(np.load(p)["episode"]) for p in out.rglob("*.ckpt")]
+    assert episodes and all(0 < e < EPISODES for e in episodes), episodes
     assert json.loads((out / "wall_time.json").read_text())["invocations"][-1]["status"] == "worker died"
 
     proc = nodes.sweep(sweep_file, out, "--resume")  # on the head alone
+    # Meanwhile (the resumed driver mostly waits for Ray) the sweep that never lost anything, here.
+    monkeypatch.setattr(ray_tune, "Cluster", _Here)
+    s = sweep.load_sweep(sweep_file)
+    straight = tmp_path / "straight"
+    sweep.run_sweep(s, straight, progress_bar=False)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 0, stderr
     now = _finished(out)
     assert len(now) == 4 and all(now[p] == stamp for p, stamp in kept.items()), "a finished job was run again"
     statuses = [e["status"] for e in json.loads((out / "wall_time.json").read_text())["invocations"]]
     assert statuses == ["worker died", "finished"]
-
-    monkeypatch.setattr(ray_tune, "Cluster", _Here)
-    s = sweep.load_sweep(sweep_file)
-    straight = tmp_path / "straight"
-    sweep.run_sweep(s, straight, progress_bar=False)
     for c in s.configurations:
         assert_same_arrays(arrays(out / c.folder, c.spec), arrays(straight / c.folder, c.spec))
     assert _without_wall_times(json.loads((out / "sweep.json").read_text())) == \
