@@ -77,15 +77,22 @@ def open_regular(path: pathlib.Path, max_bytes: int):
         raise
 
 
+def read_bytes(path: pathlib.Path, what: str = "file") -> bytes:
+    """What a received text file (JSON, a spec or sweep's TOML) holds; ValueError naming it when it is no
+    regular file of at most MAX_JSON_BYTES (a FIFO or a device would hang or never end)."""
+    path = pathlib.Path(path)
+    try:
+        with open_regular(path, MAX_JSON_BYTES) as f:
+            return f.read()
+    except ValueError as error:
+        raise ValueError(f"{path} is not a readable {what} ({error})") from None
+
+
 def read_json(path: pathlib.Path, what: str = "file"):
     """The JSON in ``path``; a damaged file, or one that is no regular file of at most MAX_JSON_BYTES,
     gives a ValueError naming it."""
     path = pathlib.Path(path)
-    try:
-        with open_regular(path, MAX_JSON_BYTES) as f:
-            text = f.read()
-    except ValueError as error:
-        raise ValueError(f"{path} is not a readable {what} ({error})") from None
+    text = read_bytes(path, what)
     try:
         return json.loads(text)
     except (ValueError, RecursionError) as error:  # RecursionError: nested too deep

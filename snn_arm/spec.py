@@ -22,7 +22,7 @@ import zlib
 
 import numpy as np
 
-from snn_arm import checks, suite
+from snn_arm import checks, files, suite
 from snn_arm import learners as learners_lib
 from snn_arm import network as net
 from snn_arm.learners.plugins import EXTERNAL
@@ -224,7 +224,7 @@ def load_spec(path, **overrides) -> Spec:
     if not path.exists():
         raise FileNotFoundError(f"no spec file {path}")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(files.read_bytes(path, "spec file").decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise SpecError(f"{path}: not valid TOML (UTF-8 text): {error}") from None
     return parse_spec(data, name=path.stem, **overrides)

@@ -222,6 +222,22 @@ def test_a_fifo_or_device_where_a_file_belongs_is_named_in_one_line(received, tm
     assert len(lines) == 1 and f"{path} is not a readable" in lines[0] and what in lines[0], lines
 
 
+@pytest.mark.parametrize("command, what", [("run", "spec file"), ("sweep", "sweep file")])
+def test_a_fifo_or_device_given_as_a_spec_or_sweep_file_is_named_in_one_line(tmp_path, capsys, command, what):
+    """`run` and `sweep` read their TOML with read_text: a FIFO hung them, /dev/zero filled the memory."""
+    fifo = tmp_path / "mine.toml"
+    os.mkfifo(fifo)
+    with _watched(fifo):
+        assert _cli(command, fifo, "--out", tmp_path / "out") == 2
+    device = tmp_path / "zero.toml"
+    device.symlink_to("/dev/zero")
+    assert _cli(command, device, "--out", tmp_path / "out") == 2
+    lines = _lines(capsys)
+    assert len(lines) == 2 and f"{fifo} is not a readable {what} (a FIFO" in lines[0], lines
+    assert f"{device} is not a readable {what} (a device" in lines[1], lines
+    assert not (tmp_path / "out").exists()
+
+
 def test_bench_names_a_fifo_among_a_reproduction_s_results(tmp_path):
     from snn_arm import bench
 

@@ -126,7 +126,7 @@ def load_sweep(path) -> Sweep:
     if not path.exists():
         raise FileNotFoundError(f"no sweep file {path}")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(files.read_bytes(path, "sweep file").decode("utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise SweepError(f"{path}: not valid TOML (UTF-8 text): {error}") from None
     return parse_sweep(data, path)
