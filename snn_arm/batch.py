@@ -335,7 +335,8 @@ class Batch:
         bits = bits[arms]
         if not common.are_bits(bits):
             bad = bits[(bits != 0) & (bits != 1)] if bits.dtype.kind in "biuf" else bits.reshape(-1)
-            raise ValueError(f"actions must be 0 or 1 (real numbers), got {np.unique(bad)[:5].tolist()} ({bits.dtype})")
+            raise ValueError(f"actions must be 0 or 1, got {np.unique(bad)[:5].tolist()} "
+                             f"({bits.dtype}; real numbers only)")
         if self._needs_reset[arms].any():
             raise RuntimeError(f"arms {arms[self._needs_reset[arms]].tolist()} must be reset before they step "
                                "(their episode is over or never began)")

@@ -198,7 +198,7 @@ def test_gym_refuses_a_boolean_env_count_and_complex_actions():
         gym.make_vec("snn_arm/reach-constant-v0", num_envs=True, vectorization_mode="vector_entry_point", n_links=2)
     env = gym.make("snn_arm/reach-constant-v0", n_links=2)
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"action entries must be 0 or 1 \(real numbers\).*complex128"):
+    with pytest.raises(ValueError, match=r"action entries must be 0 or 1, got .*complex128; real numbers only"):
         env.step(np.array([1, 0, 1, 0]) + 0j)
     pole = gym.make("snn_arm/cartpole-balance-v0")
     pole.reset(seed=0)
@@ -206,6 +206,6 @@ def test_gym_refuses_a_boolean_env_count_and_complex_actions():
         pole.step(np.array([1, 0, 1, 0]) + 0j)
     envs = gym.make_vec("snn_arm/reach-constant-v0", num_envs=2, vectorization_mode="vector_entry_point", n_links=2)
     envs.reset(seed=0)
-    with pytest.raises(ValueError, match=r"actions must be 0 or 1 \(real numbers\)"):
+    with pytest.raises(ValueError, match=r"actions must be 0 or 1, got .*real numbers only"):
         envs.step(np.ones((2, 4)) + 0j)
     envs.close()

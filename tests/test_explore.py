@@ -99,7 +99,7 @@ def test_optimistic_weights_start_every_synapse_at_theta0():
     ({"epsilon": 0.1}, "vf_global_explore does not use epsilon"),
 ])
 def test_bad_knobs_fail_before_any_work(params, message):
-    data = dict(domain="reach", task="constant", task_kwargs={"n_links": 2}, runs=1, episodes=5,
-                methods=[{"learner": "vf_global_explore", **params}])
+    data = dict(domain="reach", task="constant", task_kwargs={"n_links": 2}, runs=1, episodes=50,
+                methods=[{"learner": "vf_global_explore", **params}])  # the ramps below end within the run
     with pytest.raises(spec_lib.SpecError, match=message):
         spec_lib.parse_spec(data)

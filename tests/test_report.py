@@ -170,3 +170,14 @@ def test_the_label_names_the_specs_run_with_fewer_runs_than_declared():
     assert label.startswith("PARTIAL RUN: 1 of 2 specs with their own settings") and "fig5_2_binary 3 x 50000" in label
     assert "fig5_2_constant" not in label
     assert report._label([report.scaled(s, 1, 0.5) for s in full], declared).startswith("QUICK RUN")
+
+
+def test_a_scaled_spec_scales_its_beta_schedule_with_its_episodes():
+    # beyond_constant_exploration ramps beta over episodes [3500, 4500] of 5000: a quarter of the run
+    # ramps over [875, 1125] of 1250; two episodes leave the ramp [1, 2] (it must end within the run)
+    spec = spec_lib.load_spec("tasks/beyond_constant_exploration.toml")
+    ramps = lambda s: [m.params["beta_ramp"] for m in s.methods if "beta_ramp" in m.params]  # noqa: E731
+    assert ramps(spec) == [[3500, 4500], [3500, 4500]]
+    quarter = report.scaled(spec, None, 0.25)
+    assert quarter.episodes == 1250 and ramps(quarter) == [[875, 1125], [875, 1125]]
+    assert ramps(report.scaled(spec, None, 2 / 5000)) == [[1, 2], [1, 2]]

@@ -27,8 +27,15 @@ PARTS = {"thesis": thesis, "beyond_xor": beyond_xor, "delayed": delayed}
 QUICK = {"runs": 3, "episode_scale": 0.25}  # a first look: minutes on 2 cores, not the thesis's settings
 
 
+def _scaled_ramp(ramp, scale: float, episodes: int) -> list[int]:
+    """A beta schedule's [first, last] episodes scaled with the run, still inside it (first < last)."""
+    first = min(int(round(ramp[0] * scale)), episodes - 1)
+    return [first, min(max(int(round(ramp[1] * scale)), first + 1), episodes)]
+
+
 def scaled(spec: spec_lib.Spec, runs: int | None, episode_scale: float | None) -> spec_lib.Spec:
-    """The spec with another number of runs, or its episodes scaled (at least 1)."""
+    """The spec with another number of runs, or its episodes scaled (at least 1) together with what
+    counts in episodes (a beta schedule's ramp); checked again like a spec file."""
     if runs is not None and not (isinstance(runs, int) and runs >= 1):
         raise ValueError(f"runs must be an integer >= 1, got {runs!r}")
     if episode_scale is not None and not (math.isfinite(episode_scale) and episode_scale > 0):
@@ -38,8 +45,10 @@ def scaled(spec: spec_lib.Spec, runs: int | None, episode_scale: float | None) -
         changes["runs"] = runs
     if episode_scale is not None:
         episodes = max(1, int(round(spec.episodes * episode_scale)))
-        changes.update(episodes=episodes, eval_every=max(1, episodes // 100))
-    return dataclasses.replace(spec, **changes)
+        methods = [dataclasses.replace(m, params={**m.params, "beta_ramp": _scaled_ramp(
+            m.params["beta_ramp"], episode_scale, episodes)}) if "beta_ramp" in m.params else m for m in spec.methods]
+        changes.update(episodes=episodes, eval_every=max(1, episodes // 100), methods=methods)
+    return spec_lib.Spec.from_dict(dataclasses.replace(spec, **changes).to_dict())
 
 
 def find_specs(tasks_dir, part: str = "thesis") -> list[pathlib.Path]:

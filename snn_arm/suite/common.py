@@ -197,7 +197,7 @@ def check_bits(action, n_links: int) -> np.ndarray:
         raise ValueError(f"action must have shape {expected} (two bits per joint), got shape {bits.shape}")
     if not are_bits(bits):
         bad = bits[(bits != 0) & (bits != 1)] if bits.dtype.kind in "biuf" else bits.reshape(-1)
-        raise ValueError(f"action entries must be 0 or 1 (real numbers), got {bad[:5].tolist()} ({bits.dtype})")
+        raise ValueError(f"action entries must be 0 or 1, got {bad[:5].tolist()} ({bits.dtype}; real numbers only)")
     return bits.astype(np.int8).reshape(n_links, BITS_PER_JOINT)
 
 
