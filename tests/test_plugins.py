@@ -133,6 +133,7 @@ def test_the_builtins_come_through_the_entry_points():
 
 def test_without_snn_arm_s_metadata_the_lookup_says_so(monkeypatch):
     monkeypatch.setattr(learners.plugins.importlib.metadata, "entry_points", lambda group: [])
+    monkeypatch.setattr(learners, "REGISTRY", {})  # as in a fresh process: nothing loaded yet
     with pytest.raises(ValueError, match="snn-arm's package metadata declares no learners .* pip install -e"):
         learners.learner_class("vf_global")
 
