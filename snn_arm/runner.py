@@ -453,9 +453,9 @@ class Stop:
 
 class WallClock:
     """This invocation's entry in ``wall_time.json``, rewritten every few seconds, so that even a
-    SIGKILLed invocation keeps (nearly) all of its time."""
+    SIGKILLed invocation keeps (nearly) all of its time: it loses at most what its jobs lose."""
 
-    EVERY = 5.0
+    EVERY = min(5.0, CHECKPOINT_SECONDS)
 
     def __init__(self, out: pathlib.Path):
         self.path = out / results.WALL_TIME_FILE

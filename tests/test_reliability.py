@@ -226,11 +226,11 @@ def test_a_signal_stops_the_workers_in_one_line_and_resume_finishes_the_same(tmp
 
 def test_a_killed_main_process_stops_its_workers_and_keeps_its_time(tmp_path):
     out = tmp_path / "out"
-    # long enough that a fast machine is still running when the wall clock first updates (after 5 s)
-    cmd, proc = _start(tmp_path, out, workers=2, episodes=30000)
+    # the wall clock is rewritten as often as the jobs checkpoint (every 0.3 s here): wait for 1 s of it
+    cmd, proc = _start(tmp_path, out, workers=2)
     _wait_for_checkpoints(out, n=2)
     deadline = time.time() + 60
-    while json.loads((out / "wall_time.json").read_text())["invocations"][-1]["seconds"] < 5:
+    while json.loads((out / "wall_time.json").read_text())["invocations"][-1]["seconds"] < 1:
         assert time.time() < deadline and proc.poll() is None, "the wall clock was not updated while running"
         time.sleep(0.1)
     workers = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
@@ -244,11 +244,11 @@ def test_a_killed_main_process_stops_its_workers_and_keeps_its_time(tmp_path):
         time.sleep(0.2)
     assert workers and not alive, "workers outlived the main process"
     wall = json.loads((out / "wall_time.json").read_text())
-    assert wall["invocations"][-1]["status"] == "running" and wall["invocations"][-1]["seconds"] >= 5
+    assert wall["invocations"][-1]["status"] == "running" and wall["invocations"][-1]["seconds"] >= 1
     assert subprocess.run(cmd + ["--resume"], capture_output=True, timeout=600).returncode == 0
     wall = json.loads((out / "wall_time.json").read_text())
     assert [e["status"] for e in wall["invocations"]] == ["killed", "finished"]
-    spec = spec_lib.load_spec(_spec_file(tmp_path, 30000))
+    spec = spec_lib.load_spec(_spec_file(tmp_path))
     runner.run_spec(spec, tmp_path / "straight", workers=2, progress_bar=False)
     assert_same_arrays(arrays(tmp_path / "straight", spec), arrays(out, spec))
 
