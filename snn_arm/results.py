@@ -23,11 +23,12 @@ import platform
 import numpy as np
 
 from snn_arm import checkpoint, checks, files
-from snn_arm.spec import Method, Spec, make_env, make_learner
+from snn_arm.spec import Method, Spec, make_env, make_learner, n_evals
 
 FIELDS = ("return", "final_distance", "hit", "steps", "wall_hit")
 DTYPES = {"return": np.float64, "final_distance": np.float64, "hit": bool, "steps": np.int32, "wall_hit": bool}
 WALL_TIME_FILE = "wall_time.json"
+SNAPSHOT_EPISODES = (1, 10, 100, 1000)  # after which episodes a run file holds the weights (and after the last)
 
 
 class Diverged(ValueError):
@@ -85,10 +86,6 @@ def wall_time(out: pathlib.Path) -> float:
     return float(read_wall_time(out)["seconds"])
 
 
-def _n_evals(spec: Spec) -> int:
-    return sum(1 for n in range(1, spec.episodes + 1) if n % spec.eval_every == 0 or n == spec.episodes)
-
-
 def expected_arrays(spec: Spec, method: Method | None = None) -> dict[str, tuple]:
     """The arrays of a finished run file and their shapes (None: any length), for this spec and
     method (by default its first; methods with a hidden layer have other weight shapes). A method
@@ -96,12 +93,13 @@ def expected_arrays(spec: Spec, method: Method | None = None) -> dict[str, tuple
     and no populations."""
     method = method or spec.methods[0]
     shapes = {k: (spec.episodes,) for k in FIELDS}
-    shapes.update(eval_episode=(_n_evals(spec),), eval_distance=(_n_evals(spec),), eval_hit_rate=(_n_evals(spec),),
+    evals = (n_evals(spec.episodes, spec.eval_every),)
+    shapes.update(eval_episode=evals, eval_distance=evals, eval_hit_rate=evals,
                   seeds=(3,), wall_time=())
     if method.recorded:
         return shapes
     weights = make_learner(method, make_env(spec, 0), 0).weights.shape
-    n_snap = len({n for n in (1, 10, 100, 1000) if n <= spec.episodes} | {spec.episodes})
+    n_snap = len({n for n in SNAPSHOT_EPISODES if n <= spec.episodes} | {spec.episodes})
     shapes.update(snapshot_episodes=(n_snap,), snapshots=(n_snap, *weights), state_population_names=(None,),
                   state_population_starts=(None,), state_population_sizes=(None,), action_population_size=())
     return shapes

@@ -26,7 +26,6 @@ from snn_arm import checkpoint, files, learners, results
 from snn_arm.results import Diverged  # noqa: F401 - raised by run_spec, through results.summarise
 from snn_arm.spec import Spec, make_env, make_learner, run_seeds
 
-SNAPSHOT_EPISODES = (1, 10, 100, 1000)  # and the last one
 # A job writes its checkpoint this often (SNN_ARM_CHECKPOINT_SECONDS sets it, e.g. longer on a
 # shared file system): at most this much of its work is lost to SIGKILL or a power cut.
 CHECKPOINT_SECONDS = float(os.environ.get("SNN_ARM_CHECKPOINT_SECONDS", 10.0))
@@ -144,7 +143,7 @@ class Job:
                                                           "params": self.method.params, "message": why})
             self.ckpt.unlink(missing_ok=True)
             return "diverged"
-        if n in SNAPSHOT_EPISODES or n == spec.episodes:
+        if n in results.SNAPSHOT_EPISODES or n == spec.episodes:
             self.snapshots[n] = self.learner.weights.copy()
         if n % spec.eval_every == 0 or n == spec.episodes:
             greedy = learners.greedy_policy(self.learner, self.eval_rng)

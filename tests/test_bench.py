@@ -29,3 +29,17 @@ def test_bench_prints_every_measurement(capsys, tmp_path):
 def test_bench_refuses_a_folder_without_results(tmp_path, capsys):
     assert cli.main(["bench", "--decisions", "40", "--results", str(tmp_path)]) == 2
     assert "no */results.json in" in capsys.readouterr().err
+
+
+def test_every_planted_bug_of_the_mutation_benchmark_still_matches_the_code():
+    # benchmarks/mutants.py plants each bug by replacing a text that must occur exactly once; a text
+    # the code no longer holds would make the benchmark stop before it counts anything
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "benchmarks" / "mutants.py"
+    module_spec = importlib.util.spec_from_file_location("mutants", path)
+    mutants = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(mutants)
+    mutants.check(mutants.MUTANTS)  # SystemExit naming the first stale one
+    assert len(mutants.MUTANTS) >= 30
