@@ -20,6 +20,9 @@ import tempfile
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
+# The test that keeps the list below matching the code: any planted bug makes it fail, so it is left out
+# of the suite runs here (it is about this file, not about the property a mutant breaks).
+LIST_TEST = "tests/test_bench.py::test_every_planted_bug_of_the_mutation_benchmark_still_matches_the_code"
 
 # (name, file, original text, planted bug)
 MUTANTS = [
@@ -111,7 +114,8 @@ def run_one(name, path, old, new, timeout) -> dict:
         target = copy / path
         target.write_text(target.read_text().replace(old, new))
         started = time.perf_counter()
-        done = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"], cwd=copy,
+        done = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+                               "--deselect", LIST_TEST], cwd=copy,
                               capture_output=True, text=True, timeout=timeout,
                               env={"PYTHONPATH": str(copy), "PATH": "/usr/bin:/bin",
                                    "MUJOCO_GL": "egl", "HOME": tmp})

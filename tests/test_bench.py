@@ -43,3 +43,6 @@ def test_every_planted_bug_of_the_mutation_benchmark_still_matches_the_code():
     module_spec.loader.exec_module(mutants)
     mutants.check(mutants.MUTANTS)  # SystemExit naming the first stale one
     assert len(mutants.MUTANTS) >= 30
+    # the benchmark leaves this very test out of its suite runs (every planted bug fails it)
+    this = test_every_planted_bug_of_the_mutation_benchmark_still_matches_the_code.__name__
+    assert mutants.LIST_TEST == f"tests/{pathlib.Path(__file__).name}::{this}"
