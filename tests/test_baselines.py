@@ -1,0 +1,140 @@
+"""The deep-RL baselines (snn_arm.learners.deep): SB3's PPO and A2C behind the learner contract.
+
+They need the extra ``[baselines]`` (Stable-Baselines3 and PyTorch, which CI installs); without it
+only the first test runs: a spec naming them fails in one line that says what to install.
+"""
+
+import sys
+
+import gymnasium
+import numpy as np
+import pytest
+from runs import arrays, assert_same_arrays, stop_after, tiny
+
+from snn_arm import results, runner
+from snn_arm import spec as spec_lib
+
+
+def test_without_the_extra_a_spec_naming_a_baseline_says_what_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails as if not installed
+    with pytest.raises(ValueError, match=r"methods\[0\].*pip install 'snn-arm\[baselines\]'"):
+        spec_lib.parse_spec(tiny(methods=[{"learner": "ppo"}]), name="tiny")
+
+
+sb3 = pytest.importorskip("stable_baselines3", reason="the deep-RL baselines need pip install 'snn-arm[baselines]'")
+torch = pytest.importorskip("torch")
+import snn_arm.gym  # noqa: E402, F401 - registers the Gymnasium ids
+from snn_arm.learners import deep  # noqa: E402
+
+
+class OneHot(gymnasium.ObservationWrapper):
+    """The state as the populations' activity, written out independently of the network: a
+    Discrete(n) state s is neuron s of n; bit k of a MultiBinary state with value v is neuron 2k + v."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        state = env.observation_space["state"]
+        self.bits = isinstance(state, gymnasium.spaces.MultiBinary)
+        n = 2 * int(np.prod(state.n)) if self.bits else int(state.n)
+        self.observation_space = gymnasium.spaces.Box(0.0, 1.0, (n,), np.float32)
+
+    def observation(self, observation):
+        x = np.zeros(self.observation_space.shape, np.float32)
+        state = observation["state"]
+        x[2 * np.arange(len(state)) + state if self.bits else state] = 1.0
+        return x
+
+
+class Bits(gymnasium.ActionWrapper):
+    def __init__(self, env):
+        super().__init__(env)
+        self.action_space = gymnasium.spaces.MultiDiscrete([2] * int(np.prod(env.action_space.n)))
+
+    def action(self, action):
+        return np.asarray(action, np.int8)
+
+
+PARAMS = {"ppo": dict(n_steps=32, batch_size=16, n_epochs=3), "a2c": dict(n_steps=8)}
+
+
+@pytest.mark.parametrize("name, domain, task, kwargs", [
+    ("ppo", "reach", "complex_bit", {"n_links": 10}),
+    ("a2c", "navigate", "default", {"max_steps": 5}),  # many episodes cut off by the time limit
+])
+def test_a_baseline_learns_as_sb3s_own_learn_loop_does(name, domain, task, kwargs):
+    """Driven by act/observe, the learner ends where SB3's ``learn`` on the same task, seed and
+    settings ends (its parameters after three updates), so the step-by-step loop is SB3's,
+    its bootstrap at a time-limit cut-off included."""
+    seed, steps = 3, 3 * PARAMS[name]["n_steps"]
+    params = spec_lib.parse_spec(dict(domain=domain, task=task, task_kwargs=kwargs, runs=1, episodes=1,
+                                      methods=[{"learner": name, **PARAMS[name]}]), name="t").methods[0].params
+    reference = getattr(sb3, name.upper())(
+        "MlpPolicy", Bits(OneHot(gymnasium.make(f"snn_arm/{domain}-{task}-v0", **kwargs))), seed=seed, device="cpu",
+        policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
+        **{k: v for k, v in params.items() if k != "net_arch"})
+    reference.learn(total_timesteps=steps)
+
+    env = gymnasium.make(f"snn_arm/{domain}-{task}-v0", **kwargs)
+    from snn_arm.learners import make
+    from snn_arm.network import Network
+    learner = make(name, Network(env.unwrapped._env.observation_spec(), env.unwrapped._env.action_spec()), params,
+                   seed=seed)
+    observation, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        observation, reward, terminated, truncated, _ = env.step(learner.act(observation))
+        learner.observe(reward, terminated or truncated, observation if truncated and not terminated else None)
+        if terminated or truncated:
+            observation, _ = env.reset()
+    learner.act(observation)  # an update due mid-episode is made at the next decision, with its value
+    assert learner.updates == 3
+    ours, theirs = learner.policy.state_dict(), reference.policy.state_dict()
+    assert ours.keys() == theirs.keys()
+    for key in ours:  # the same operations in the same order: equal up to float32 rounding at most
+        np.testing.assert_allclose(ours[key].numpy(), theirs[key].numpy(), rtol=1e-5, atol=1e-7, err_msg=key)
+    assert any(not np.allclose(v.numpy(), learner.__class__.create(learner.network, params, seed).policy.state_dict()[k]
+                               .numpy()) for k, v in ours.items())  # it did learn
+
+
+@pytest.mark.parametrize("data, every", [
+    (tiny(task="binary", task_kwargs={"n_links": 4}, runs=1, episodes=60, eval_every=7,
+          methods=[{"learner": "ppo", "n_steps": 16, "batch_size": 8, "n_epochs": 2}]), 10),  # updates at 16, 32
+    (dict(domain="navigate", task="default", task_kwargs={"max_steps": 12}, runs=1, episodes=12, seed=2, eval_every=4,
+          methods=[{"learner": "a2c", "n_steps": 7}]), 3),
+], ids=["ppo-reach", "a2c-navigate"])
+def test_a_baseline_stopped_and_resumed_equals_one_never_stopped(tmp_path, monkeypatch, data, every):
+    """Stopped at episode boundaries with a part-filled rollout (and, on navigate, mid-episode
+    updates and time-limit cut-offs), resumed from its data-only checkpoint: the same run file
+    as an uninterrupted run, bit for bit."""
+    spec = spec_lib.parse_spec(data, name="tiny")
+    runner.run_spec(spec, tmp_path / "straight", workers=1, progress_bar=False)
+    monkeypatch.setattr(runner, "CHECK_SECONDS", -1.0)  # look for a stop request after every episode
+    out = tmp_path / "stopped"
+    runner.prepare(spec, out, resume=False)
+    for _ in range(3):  # after episodes every, 2 every, 3 every
+        with pytest.raises(runner.Interrupted):
+            runner.run_job(spec, 0, 0, out, should_stop=stop_after(every))
+        with np.load(results.run_path(out, spec.methods[0], 0).with_suffix(".ckpt"), allow_pickle=False) as z:
+            assert int(z["episode"]) > 0
+    assert runner.run_job(spec, 0, 0, out) == "done"
+    assert_same_arrays(arrays(tmp_path / "straight", spec), arrays(out, spec))
+
+
+def test_the_weights_are_the_policys_table_on_a_one_population_state():
+    """With one state population, the greedy network policy of ``weights`` is the deterministic
+    policy itself, state by state."""
+    from snn_arm import suite
+    from snn_arm.network import Network
+
+    env = suite.load("navigate", "default")
+    network = Network.from_env(env)
+    params = spec_lib.parse_spec(dict(domain="navigate", task="default", runs=1, episodes=1,
+                                      methods=[{"learner": "ppo"}]), name="t").methods[0].params
+    learner = deep.PPO.create(network, params, seed=5)
+    with torch.no_grad():  # move it off its symmetric start
+        for p in learner.policy.parameters():
+            p.add_(torch.randn(p.shape, generator=torch.Generator().manual_seed(1)))
+    greedy = learner.greedy(None)
+    table = network.policy(learner.weights, np.random.default_rng(0))
+    for cell in range(network.n_state):
+        observation = {"state": np.array(cell)}
+        np.testing.assert_array_equal(greedy(observation), table(observation))
