@@ -46,9 +46,7 @@ class OneHot(gymnasium.ObservationWrapper):
 
 
 class Bits(gymnasium.ActionWrapper):
-    def __init__(self, env):
-        super().__init__(env)
-        self.action_space = gymnasium.spaces.MultiDiscrete([2] * int(np.prod(env.action_space.n)))
+    """SB3's Bernoulli samples are floats; the arm takes 0/1 integers."""
 
     def action(self, action):
         return np.asarray(action, np.int8)

@@ -1,8 +1,9 @@
 """Deep-RL baselines: Stable-Baselines3's PPO and A2C as snn-arm learners (the extra ``[baselines]``).
 
 They see what the spiking network sees — the state populations' activity as a 0/1 vector (one
-active neuron per population) — and answer with one winner per action population (a
-``MultiDiscrete`` action, the populations' bits), so the comparison is at equal information and
+active neuron per population) — and answer with one winner per action population: for the arm's
+two-neuron populations a ``MultiBinary`` action (the Gymnasium ids' action space: one Bernoulli
+logit per population), else ``MultiDiscrete`` — so the comparison is at equal information and
 equal episode budget. SB3's own loop (``learn``) steers an environment itself; here the runner
 steers, so ``act``/``observe`` do what ``OnPolicyAlgorithm.collect_rollouts`` does step by step
 (the same buffer, the same value bootstrap at a time-limit cut-off, SB3's own ``train``).
@@ -106,10 +107,12 @@ class OnPolicy:
         self._torch_random = torch.Generator().manual_seed(seed).get_state()
         self._np_random = np.random.RandomState(seed % 2**32)
         observation_space = spaces.Box(0.0, 1.0, (network.n_state,), np.float32)
-        action_space = spaces.MultiDiscrete([network.population_size] * network.n_populations)
+        self._bits = network.population_size == 2
+        action_space = (spaces.MultiBinary(network.n_populations) if self._bits
+                        else spaces.MultiDiscrete([network.population_size] * network.n_populations))
         kwargs = {k: v for k, v in params.items() if k != "net_arch"}
         arch = list(params["net_arch"])
-        with self._own_random():
+        with self._own_random(numpy=True):
             self.model = getattr(sb3, self.ALGORITHM)(
                 "MlpPolicy", _Spaces(observation_space, action_space), device="cpu", seed=None, verbose=0,
                 policy_kwargs={"net_arch": {"pi": arch, "vf": arch}}, **kwargs)
@@ -126,19 +129,25 @@ class OnPolicy:
         return cls(network, params, seed)
 
     @contextlib.contextmanager
-    def _own_random(self):
-        """This learner's torch and numpy global streams in place of the process's, for one call."""
-        torch = self._torch
-        outer_torch, outer_np = torch.get_rng_state(), np.random.get_state()
+    def _own_random(self, numpy: bool = False):
+        """This learner's torch global stream in place of the process's for one call (and numpy's
+        global one: only SB3's ``train`` draws from it, to shuffle minibatches)."""
+        torch, distribution = self._torch, self._torch.distributions.Distribution
+        outer_torch, validate = torch.get_rng_state(), distribution._validate_args
         torch.set_rng_state(self._torch_random)
-        np.random.set_state(self._np_random.get_state())
+        if numpy:
+            outer_np = np.random.get_state()
+            np.random.set_state(self._np_random.get_state())
+        distribution.set_default_validate_args(False)  # argument checks only: a third of a decision's time
         try:
             yield
         finally:
             self._torch_random = torch.get_rng_state()
-            self._np_random.set_state(np.random.get_state())
             torch.set_rng_state(outer_torch)
-            np.random.set_state(outer_np)
+            if numpy:
+                self._np_random.set_state(np.random.get_state())
+                np.random.set_state(outer_np)
+            distribution.set_default_validate_args(validate)
 
     def _encode(self, observation) -> np.ndarray:
         x = np.zeros((1, self.network.n_state), np.float32)
@@ -152,7 +161,7 @@ class OnPolicy:
         with torch.no_grad():
             values = (torch.zeros(1) if last_x is None else self.policy.predict_values(torch.as_tensor(last_x)))
         self.buffer.compute_returns_and_advantage(last_values=values, dones=np.array([last_x is None]))
-        with self._own_random():
+        with self._own_random(numpy=True):
             self.model.train()
         self.buffer.reset()
         self.policy.set_training_mode(False)
@@ -167,7 +176,7 @@ class OnPolicy:
             action, value, log_prob = self.policy(torch.as_tensor(x))
         action = action.numpy()
         self._pending = (x, action, value, log_prob)
-        return self.network.action(action.reshape(-1))
+        return self.network.action(action.reshape(-1).astype(np.int64))
 
     def observe(self, reward, last, next_observation=None):
         torch = self._torch
@@ -189,10 +198,10 @@ class OnPolicy:
         torch = self._torch
 
         def act(observation):
-            with torch.no_grad():
+            with torch.no_grad(), self._own_random():  # draws nothing; the argument checks off
                 action = self.policy.get_distribution(torch.as_tensor(self._encode(observation))).get_actions(
                     deterministic=True)
-            return self.network.action(action.numpy().reshape(-1))
+            return self.network.action(action.numpy().reshape(-1).astype(np.int64))
         return act
 
     @property
@@ -206,7 +215,10 @@ class OnPolicy:
                 eye = torch.eye(self.network.n_state)
                 logits = self.policy.action_net(self.policy.mlp_extractor.forward_actor(
                     self.policy.extract_features(eye, self.policy.pi_features_extractor)))
-            self._table, self._table_at = logits.numpy().astype(np.float64), self.updates
+            logits = logits.numpy().astype(np.float64)
+            if self._bits:  # a Bernoulli logit l is the two neurons' potentials (0, l)
+                logits = np.stack([np.zeros_like(logits), logits], axis=-1).reshape(len(logits), -1)
+            self._table, self._table_at = logits, self.updates
         return self._table
 
     # --- checkpoints: data only ----------------------------------------------------------
