@@ -80,7 +80,7 @@ class Spec:
         data = {key: value for key, value in d.items() if key != "name"}
         data["methods"] = [{"name": m.get("name"), "learner": m.get("learner"), **m["params"]} for m in d["methods"]]
         try:
-            return parse_spec(data, name=d.get("name", "spec"))
+            return parse_spec(data, name=d.get("name", "spec"), stored=True)
         except SpecError as error:
             raise StoredSpecError(str(error)) from None
 
@@ -106,8 +106,11 @@ def _number(value, field, **bounds):
         raise SpecError(str(error)) from None
 
 
-def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=None) -> Spec:
-    """Checks a spec (as loaded from TOML) field by field; overrides win over the file."""
+def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=None, stored: bool = False) -> Spec:
+    """Checks a spec (as loaded from TOML) field by field; overrides win over the file. ``stored``: a
+    spec of a results folder, read as data: a learner whose optional dependencies are not installed
+    (``learners.MissingDependency``, e.g. the deep-RL baselines without PyTorch) passes, so that its
+    results can be read, plotted and ranked; it cannot run."""
     if not (isinstance(name, str) and FILE_NAME.fullmatch(name)):
         raise SpecError(f"{name!r}: a spec's name (its file's name) must be letters, digits, '_', '.' or '-'")
     unknown = set(data) - _SPEC_KEYS
@@ -161,6 +164,9 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
             continue
         try:
             make_learner(method, env, 0)
+        except learners_lib.MissingDependency as error:
+            if not stored:
+                raise SpecError(f"methods[{k}]: {error}") from None
         except ValueError as error:
             field = "." if str(error).startswith("hidden:") else ": "  # the network's size check names hidden
             raise SpecError(f"methods[{k}]{field}{error}") from None

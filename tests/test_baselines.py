@@ -4,6 +4,7 @@ They need the extra ``[baselines]`` (Stable-Baselines3 and PyTorch, which CI ins
 only the first test runs: a spec naming them fails in one line that says what to install.
 """
 
+import pathlib
 import sys
 
 import gymnasium
@@ -11,14 +12,43 @@ import numpy as np
 import pytest
 from runs import arrays, assert_same_arrays, stop_after, tiny
 
-from snn_arm import results, runner
+from snn_arm import results, runner, stats
 from snn_arm import spec as spec_lib
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def test_without_the_extra_a_spec_naming_a_baseline_says_what_to_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails as if not installed
     with pytest.raises(ValueError, match=r"methods\[0\].*pip install 'snn-arm\[baselines\]'"):
         spec_lib.parse_spec(tiny(methods=[{"learner": "ppo"}]), name="tiny")
+
+
+def test_without_the_extra_a_stored_spec_naming_a_baseline_still_reads(monkeypatch):
+    """Results of the baselines (a committed summary, a folder someone sends) are data: read, plotted
+    and ranked without PyTorch; only running them needs the extra."""
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)
+    data = spec_lib.Spec.from_dict({**tiny(methods=[]), "name": "t",
+                                    "methods": [{"name": "PPO", "learner": "ppo", "params": {"n_steps": 8}}]})
+    assert data.methods[0].learner == "ppo" and data.methods[0].params["n_steps"] == 8
+    assert data.methods[0].params["batch_size"] == 64  # the defaults filled in as for a spec file
+
+
+def test_every_baselines_spec_poses_the_task_of_the_spec_it_sits_beside():
+    """Same task, task settings, episode budget, seed and evaluation as the SNN spec it is compared
+    with, so run r of both meets the same task states; >= 30 runs on the arm's tasks, >= 10 on dm_control's."""
+    from snn_arm import suite
+    from snn_arm.report import baselines
+
+    found = {p.stem for p in (ROOT / "tasks").glob(baselines.SPEC_GLOB)}
+    assert found == set(baselines.BESIDE)
+    same = ("domain", "task", "task_kwargs", "episodes", "seed", "eval_every", "eval_episodes")
+    for name, beside in baselines.BESIDE.items():
+        ours = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True)
+        theirs = spec_lib.load_spec(ROOT / "tasks" / f"{beside}.toml", stored=True)
+        assert {k: getattr(ours, k) for k in same} == {k: getattr(theirs, k) for k in same}, name
+        assert ours.runs >= (10 if suite.score(ours.domain) == "return" else 30), name
+        assert [m.learner for m in ours.methods] == ["ppo", "a2c"], name
 
 
 sb3 = pytest.importorskip("stable_baselines3", reason="the deep-RL baselines need pip install 'snn-arm[baselines]'")
@@ -136,3 +166,4 @@ def test_the_weights_are_the_policys_table_on_a_one_population_state():
     for cell in range(network.n_state):
         observation = {"state": np.array(cell)}
         np.testing.assert_array_equal(greedy(observation), table(observation))
+

@@ -23,13 +23,14 @@ from snn_arm.learners.actor_critic import ActorCritic
 from snn_arm.learners.cma_es import CMAES, MAX_FULL_COVARIANCE
 from snn_arm.learners.explore import VFGlobalExplore
 from snn_arm.learners.hebbian import Hebbian, Reinforce, VFGlobal, VFLocal
-from snn_arm.learners.params import Param
+from snn_arm.learners.params import MissingDependency, Param
 from snn_arm.learners.plugins import GROUP
 from snn_arm.learners.reinforce_mc import ReinforceMC
 
-__all__ = ["ActorCritic", "CMAES", "EpsilonGreedy", "GROUP", "Hebbian", "MAX_FULL_COVARIANCE", "Param", "REGISTRY",
-           "Reinforce", "ReinforceMC", "Softmax", "VFGlobal", "VFGlobalExplore", "VFLocal", "activation_of",
-           "available", "data_state", "describe", "greedy_policy", "learner_class", "make", "observer", "resolve"]
+__all__ = ["ActorCritic", "CMAES", "EpsilonGreedy", "GROUP", "Hebbian", "MAX_FULL_COVARIANCE", "MissingDependency",
+           "Param", "REGISTRY", "Reinforce", "ReinforceMC", "Softmax", "VFGlobal", "VFGlobalExplore", "VFLocal",
+           "activation_of", "available", "data_state", "describe", "greedy_policy", "learner_class", "make",
+           "observer", "resolve"]
 
 # The learner classes loaded so far, by name (a test may plant one here).
 REGISTRY: dict[str, type] = {}

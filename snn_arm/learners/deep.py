@@ -24,7 +24,7 @@ import numpy as np
 
 from snn_arm import checkpoint, checks
 from snn_arm import network as net
-from snn_arm.learners.params import Param
+from snn_arm.learners.params import MissingDependency, Param
 
 EXTRA = "pip install 'snn-arm[baselines]'"
 MAX_UNITS = 4096  # a hidden layer wider than this is a typo on these tasks (at most a few hundred inputs)
@@ -71,8 +71,8 @@ def _sb3():
         import stable_baselines3
         import torch
     except ImportError as error:
-        raise ValueError(f"the deep-RL baselines need Stable-Baselines3 and PyTorch ({error}); install them with "
-                         f"{EXTRA}") from None
+        raise MissingDependency(f"the deep-RL baselines need Stable-Baselines3 and PyTorch ({error}); install them "
+                                f"with {EXTRA}") from None
     return stable_baselines3, torch
 
 

@@ -7,6 +7,12 @@ from typing import Any, Callable
 
 from snn_arm import checks
 
+
+class MissingDependency(ValueError):
+    """Raised by a learner's ``create`` when an optional dependency it needs is not installed; the
+    message says what to install. Results of such a learner can still be read (``spec.parse_spec``)."""
+
+
 REQUIRED = object()  # a Param default: the spec must give it
 OPTIONAL = object()  # a Param default: absent unless the spec gives it
 
