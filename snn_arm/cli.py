@@ -11,6 +11,8 @@ import snn_arm
 
 snn_arm.single_thread_blas()  # before numpy loads: the subcommands import it lazily
 
+RANDOM_FILE = "renders/random_policy.json"  # the committed random-policy means (snn-arm random-policy)
+
 
 def positive(kind):
     """An argparse type: a positive (finite) int or float."""
@@ -99,7 +101,18 @@ def _sweep(args) -> int:
 def _leaderboard(args) -> int:
     from snn_arm import leaderboard
 
-    print(leaderboard.write(args.sweeps, args.results, args.out, run_folders=args.runs or ()))
+    print(leaderboard.write(args.sweeps, args.results, args.out, run_folders=args.runs or (), random_file=args.random))
+    return 0
+
+
+def _random_policy(args) -> int:
+    from snn_arm import aggregate, leaderboard
+
+    tasks = leaderboard.board_tasks(args.sweeps, args.results, args.runs or ())
+    given = leaderboard.arguments(args.sweeps, args.results, args.runs or ())
+    command = f"snn-arm random-policy {given} --out {args.out}"
+    aggregate.write_random(tasks, args.out, command)
+    print(args.out)
     return 0
 
 
@@ -287,7 +300,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", nargs="+", metavar="DIR",
                    help="also finished run folders (snn-arm run's, or an agent's recorded by snn_arm.gym.Recorder): "
                         "each method a row beside the sweeps' rows of its task")
+    p.add_argument("--random", default=RANDOM_FILE, metavar="FILE",
+                   help="the random policy's means (snn-arm random-policy), the normalised scores' 0 (default: "
+                        "%(default)s)")
     p.set_defaults(func=_leaderboard)
+
+    p = sub.add_parser("random-policy", help="measure the random policy's mean on every task of the leaderboard "
+                                             "(the 0 of its normalised scores)")
+    p.add_argument("--sweeps", default="tasks/sweeps", help="folder of the sweep files (default: tasks/sweeps)")
+    p.add_argument("--results", default="renders/sweeps", help="their results folders (default: renders/sweeps)")
+    p.add_argument("--runs", nargs="+", metavar="DIR", help="also the tasks of these finished run folders")
+    p.add_argument("--out", default=RANDOM_FILE, help="file to add the tasks it lacks to (default: %(default)s)")
+    p.set_defaults(func=_random_policy)
 
     p = sub.add_parser("bench", help="measure settling, env.step against raw mj_step, learner and render cost")
     p.add_argument("--decisions", type=positive(int), default=5000,

@@ -15,6 +15,10 @@ on the grid stage's seeds and is reported on fresh ones, beside the spec's setti
 fresh seeds. Rows on the same task, seed and runs met the same task states run by run (the
 task's seed depends on the spec seed and the run only), so two methods are compared by the
 bootstrap interval of their per-run differences (a paired comparison).
+
+Across tasks (``snn_arm.aggregate``, at the top of the page with its figure): every run's score
+normalised on its task (0 = the random policy's mean, measured by ``snn-arm random-policy``; 1 = the
+task's target), aggregated per family (``plugins.family``) and per method with rliable.
 """
 
 from __future__ import annotations
@@ -25,8 +29,9 @@ import shlex
 
 import numpy as np
 
-from snn_arm import files, results, stats, suite
+from snn_arm import aggregate, files, results, stats, suite
 from snn_arm import spec as spec_lib
+from snn_arm.learners import plugins
 from snn_arm.report.thesis import HIT_CONSTANTLY
 from snn_arm.sweep import METRICS, SUMMARY_FILE, read_summary
 
@@ -97,7 +102,8 @@ def folder_summary(folder) -> dict:
         per_run = {metric: m[f"last5_{metric}_per_run"], "hit_rate": m["last5_hit_rate_per_run"],
                    "final_greedy_hit_rate": [float(r["eval_hit_rate"][-1]) for r in runs],
                    "first_greedy_hit": m["first_greedy_hit_episode"]}
-        configurations.append({"method": method.name, "folder": method.slug, "params": method.params,
+        configurations.append({"method": method.name, "learner": method.learner, "folder": method.slug,
+                               "params": method.params,
                                "runs": spec.runs, "seed": spec.seed, "episodes": spec.episodes, "status": "done",
                                "per_run": per_run})
         methods[method.name] = {"spec": method.slug, "best": None}
@@ -123,14 +129,26 @@ def median_first_hit(first_hits: list) -> float:
     return float(np.median([np.inf if h is None else h for h in first_hits]))
 
 
+def _learner(summary: dict, c: dict) -> str:
+    """The learner of a configuration: its own entry (a sweep's summary writes one), else its spec method's."""
+    if isinstance(c.get("learner"), str):
+        return c["learner"]
+    methods = summary["sweep"]["spec"].get("methods")
+    found = [m.get("learner") for m in methods if isinstance(m, dict) and m.get("name") == c["method"]] \
+        if isinstance(methods, list) else []
+    return found[0] if found and isinstance(found[0], str) else "unknown"
+
+
 def row(summary: dict, folder: str, role: str) -> dict:
     """One leaderboard row: a configuration of a sweep's summary and its statistics."""
     c = next(c for c in summary["configurations"] if c["folder"] == folder)
     metric = summary["sweep"]["metric"]
     spec = summary["sweep"]["spec"]
-    entry = {"sweep": summary["sweep"]["name"], "method": c["method"], "role": role, "folder": folder,
+    learner = _learner(summary, c)
+    entry = {"sweep": summary["sweep"]["name"], "method": c["method"], "learner": learner,
+             "family": plugins.family(learner), "role": role, "folder": folder,
              "params": _params_text(c["params"]), "runs": c["runs"], "seed": c["seed"], "episodes": c["episodes"],
-             "task": (spec["domain"], spec["task"], repr(sorted(spec["task_kwargs"].items()))),
+             "task": aggregate.task_key(spec["domain"], spec["task"], spec["task_kwargs"]),
              "metric": metric, "status": c["status"]}
     if c["status"] != "done":
         return {**entry, "diverged": len(c["diverged"])}
@@ -252,8 +270,8 @@ def _sections(summaries) -> dict:
 
 
 def _task_title(section_key) -> str:
-    (domain, name, kwargs), episodes = section_key
-    return f"{domain}/{name}" + ("" if kwargs == "[]" else f" ({kwargs})") + f", {episodes} episodes"
+    key, episodes = section_key
+    return f"{aggregate.task_text(key)}, {episodes} episodes"
 
 
 def cell(text) -> str:
@@ -265,15 +283,17 @@ def cell(text) -> str:
 def table_lines(section: list[dict]) -> list[str]:
     metric = section[0]["metric"]
     lines = [f"| method | setting | hyperparameters | runs x episodes (seed) | {metric.replace('_', ' ')} [95 % CI] | "
-             "success [95 % CI] | median first greedy hit | sweep |", "|---|---|---|---|---|---|---|---|"]
+             "success [95 % CI] | median first greedy hit | sweep | family |", "|---|---|---|---|---|---|---|---|---|"]
     for r in section:
         head = (f"| {cell(r['method'])} | {_role_text(r)} | {cell(r['params'])} | {r['runs']} x {r['episodes']} "
                 f"({r['seed']}) |")
         if r["status"] != "done":
-            lines.append(f"{head} diverged in {r['diverged']} of {r['runs']} runs | - | - | {cell(r['sweep'])} |")
+            lines.append(f"{head} diverged in {r['diverged']} of {r['runs']} runs | - | - | {cell(r['sweep'])} | "
+                         f"{r['family']} |")
             continue
         lines.append(f"{head} {stats.fmt_ci(*r['mean_ci'])} | {r['success']}/{r['runs']} = "
-                     f"{stats.fmt_ci(*r['success_ci'], percent=True)} | {_fmt_first_hit(r)} | {cell(r['sweep'])} |")
+                     f"{stats.fmt_ci(*r['success_ci'], percent=True)} | {_fmt_first_hit(r)} | {cell(r['sweep'])} | "
+                     f"{r['family']} |")
     return lines
 
 
@@ -308,32 +328,70 @@ def figure(sections: dict, path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-def write(sweeps_dir, results_dir, out, run_folders=()) -> pathlib.Path:
-    """Writes the leaderboard (markdown) to ``out`` and its figure beside it; returns ``out``. The methods
-    of ``run_folders`` (``folder_summary``) are rows beside the sweeps' of the same task."""
-    out = pathlib.Path(out)
+def inputs(sweeps_dir, results_dir, run_folders=()) -> tuple[list[dict], list[str], list[tuple[str, str]]]:
+    """The summaries the board is made of (the finished sweeps', then the run folders'), and the sweeps not run
+    yet and in progress (``load``); FileNotFoundError when there is nothing to show."""
     folders = [folder_summary(folder) for folder in run_folders]  # every folder checked before any work
     summaries, missing, running = load(sweeps_dir, results_dir, required=not folders)
     if not summaries and not folders:
         names = ", ".join(missing + [name for name, _ in running])
         raise FileNotFoundError(f"no finished sweep in {results_dir} for the sweeps of {sweeps_dir} ({names}); run "
                                 f"`snn-arm sweep {sweeps_dir}/<name>.toml --out {results_dir}/<name>` first")
-    sections = _sections(summaries + folders)
+    return summaries + folders, missing, running
+
+
+def board_tasks(sweeps_dir, results_dir, run_folders=()) -> list[tuple[str, str, dict]]:
+    """The tasks on the board ((domain, task, task_kwargs), each once): what ``snn-arm random-policy`` measures."""
+    found: dict = {}
+    for s in inputs(sweeps_dir, results_dir, run_folders)[0]:
+        spec = s["sweep"]["spec"]
+        found.setdefault(aggregate.task_key(spec["domain"], spec["task"], spec["task_kwargs"]),
+                         (spec["domain"], spec["task"], spec["task_kwargs"]))
+    return list(found.values())
+
+
+def arguments(sweeps_dir, results_dir, run_folders) -> str:
+    q = shlex.quote  # shell words, whatever the folders are called
+    runs = "".join(f" {q(str(folder))}" for folder in run_folders)
+    return f"--sweeps {q(str(sweeps_dir))} --results {q(str(results_dir))}" + (f" --runs{runs}" if runs else "")
+
+
+def write(sweeps_dir, results_dir, out, run_folders=(), random_file=None) -> pathlib.Path:
+    """Writes the leaderboard (markdown) to ``out`` and its figures beside it; returns ``out``. The methods
+    of ``run_folders`` (``folder_summary``) are rows beside the sweeps' of the same task. The aggregate across
+    tasks normalises by the random policy's means in ``random_file`` (``aggregate.write_random``; None: no
+    aggregate)."""
+    out = pathlib.Path(out)
+    found, missing, running = inputs(sweeps_dir, results_dir, run_folders)
+    randoms = {} if random_file is None else aggregate.read_random(random_file)
+    summaries = found[:len(found) - len(run_folders)]
+    sections = _sections(found)
+    across = aggregate.summarise(sections, randoms)
     picture = figure(sections, out.with_suffix(FIGURE_SUFFIX))
     lines = ["# snn-arm leaderboard", "",
              "Every method per task (and training budget) at its spec's setting and at its best setting from a sweep "
-             f"(`{sweeps_dir}/*.toml`), made from the sweeps' summaries in `{results_dir}` by `snn-arm leaderboard`. "
-             "Mean over runs of the final distance (or return) over the last 5 % of each run's episodes, with a "
-             "bootstrap 95 % interval. *Success*: runs whose final greedy policy hits the target in every "
-             f"evaluation episode and whose sampled episodes hit at least {HIT_CONSTANTLY:.0%} of the time over the "
-             "last 5 %, with Wilson's 95 % interval. *Median first greedy hit*: the median over runs of the first "
-             "evaluation episode at which the greedy policy hit in every evaluation episode (a run that never did "
-             "counts as later than any). *best of N (confirmed on fresh seeds)*: chosen among N configurations on "
-             "the sweep's seeds, then run again with the confirmation seed beside the spec's setting, so that "
-             "neither row is measured on the seeds it was chosen on. Each row says how many runs it rests on."
-             + (" Rows whose sweep column names a folder come from that run folder (`--runs`), at its one setting."
-                if folders else ""), "",
-             f"![leaderboard]({picture.name})", ""]
+             f"(`{sweeps_dir}/*.toml`), made from the sweeps' summaries in `{results_dir}` by `snn-arm leaderboard`; "
+             "first, all tasks at once. Each method's family (`snn_arm.learners.plugins.family`): "
+             + "; ".join(f"*{name}*: {', '.join(members)}" for name, members in plugins.FAMILIES.items())
+             + f"; *{plugins.OTHER}*: any other learner.", ""]
+    if across["tasks"]:
+        aggregate_picture = aggregate.figure(across, out.with_name(out.stem + aggregate.FIGURE_SUFFIX))
+        lines += aggregate.lines(across, _task_title, aggregate_picture.name, random_file)
+    elif random_file is not None:
+        lines += ["## Across tasks", "", f"No task of the board has a random-policy mean in `{random_file}`, so no "
+                  "normalised score: `snn-arm random-policy` with the leaderboard's inputs measures them.", ""]
+    lines += ["## Per task", "",
+              "Mean over runs of the final distance (or return) over the last 5 % of each run's episodes, with a "
+              "bootstrap 95 % interval. *Success*: runs whose final greedy policy hits the target in every "
+              f"evaluation episode and whose sampled episodes hit at least {HIT_CONSTANTLY:.0%} of the time over the "
+              "last 5 %, with Wilson's 95 % interval. *Median first greedy hit*: the median over runs of the first "
+              "evaluation episode at which the greedy policy hit in every evaluation episode (a run that never did "
+              "counts as later than any). *best of N (confirmed on fresh seeds)*: chosen among N configurations on "
+              "the sweep's seeds, then run again with the confirmation seed beside the spec's setting, so that "
+              "neither row is measured on the seeds it was chosen on. Each row says how many runs it rests on."
+              + (" Rows whose sweep column names a folder come from that run folder (`--runs`), at its one setting."
+                 if run_folders else ""), "",
+              f"![leaderboard]({picture.name})", ""]
     for task, section in sections.items():
         lines += [f"## {_task_title(task)}", ""] + table_lines(section) + [""] + ranking_lines(section) + [""]
     if running:
@@ -345,8 +403,10 @@ def write(sweeps_dir, results_dir, out, run_folders=()) -> pathlib.Path:
     q = shlex.quote  # shell words, whatever the folders are called
     lines += [f"snn-arm sweep {q(f'{sweeps_dir}/{name}.toml')} --out {q(f'{results_dir}/{name}')}"
               for name in (s["sweep"]["name"] for s in summaries)]
-    runs = "".join(f" {q(str(folder))}" for folder in run_folders)
-    lines += [f"snn-arm leaderboard --sweeps {q(str(sweeps_dir))} --results {q(str(results_dir))} --out {q(str(out))}"
-              + (f" --runs{runs}" if runs else ""), "```", ""]
+    given = arguments(sweeps_dir, results_dir, run_folders)
+    if random_file is not None:
+        lines.append(f"snn-arm random-policy {given} --out {q(str(random_file))}")
+    lines += [f"snn-arm leaderboard {given} --out {q(str(out))}"
+              + ("" if random_file is None else f" --random {q(str(random_file))}"), "```", ""]
     files.atomic_write(out, lambda f: f.write("\n".join(lines).encode()))
     return out

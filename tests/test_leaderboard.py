@@ -135,7 +135,8 @@ def test_no_finished_sweep_says_how_to_make_one(tmp_path):
 def test_the_committed_leaderboard_is_what_its_committed_summaries_give(tmp_path, monkeypatch):
     root = pathlib.Path(__file__).resolve().parents[1]
     monkeypatch.chdir(root)  # the page names the folders as given, relative to the repository
-    out = leaderboard.write("tasks/sweeps", "renders/sweeps", tmp_path / "leaderboard.md")
+    out = leaderboard.write("tasks/sweeps", "renders/sweeps", tmp_path / "leaderboard.md",
+                            random_file=cli.RANDOM_FILE)
     made = out.read_text().replace(str(out), "renders/leaderboard.md")
     assert made == (root / "renders" / "leaderboard.md").read_text(), \
         "rebuild it with `snn-arm leaderboard --out renders/leaderboard.md`"
