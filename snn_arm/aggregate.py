@@ -109,15 +109,17 @@ def read_random(path) -> dict:
     tasks = data.get("tasks") if isinstance(data, dict) else None
     if not isinstance(tasks, list):
         raise ValueError(f"{path}: tasks: must be a list, as snn-arm random-policy writes it")
+    def number(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
     found = {}
     for k, t in enumerate(tasks):
-        ok = (isinstance(t, dict) and isinstance(t.get("domain"), str) and isinstance(t.get("task"), str)
-              and isinstance(t.get("task_kwargs"), dict) and isinstance(t.get("mean"), (int, float))
-              and not isinstance(t.get("mean"), bool) and math.isfinite(t["mean"])
-              and isinstance(t.get("episodes"), int) and t["episodes"] >= 1)
+        ok = (isinstance(t, dict) and all(isinstance(t.get(f), str) for f in ("domain", "task", "metric"))
+              and isinstance(t.get("task_kwargs"), dict) and number(t.get("mean"))
+              and number(t.get("standard_error")) and isinstance(t.get("episodes"), int) and t["episodes"] >= 1)
         if not ok:
-            raise ValueError(f"{path}: tasks[{k}]: must hold domain, task, task_kwargs, a finite mean and episodes, "
-                             "as snn-arm random-policy writes them")
+            raise ValueError(f"{path}: tasks[{k}]: must hold domain, task, task_kwargs, metric, a finite mean and "
+                             "standard_error, and episodes, as snn-arm random-policy writes them")
         found[task_key(t["domain"], t["task"], t["task_kwargs"])] = t
     return found
 

@@ -100,6 +100,18 @@ def test_the_committed_random_means_cover_the_committed_board_and_agree_with_the
     assert json.loads(COMMITTED.read_text())["command"].startswith("snn-arm random-policy ")
 
 
+def test_a_damaged_random_policy_file_is_named_in_one_line(tmp_path):
+    path = tmp_path / "random.json"
+    entry = {"domain": "reach", "task": "constant", "task_kwargs": {}, "metric": "final_distance", "mean": 1.0,
+             "standard_error": 0.1, "episodes": 100}
+    path.write_text(json.dumps({"tasks": [entry]}))
+    assert aggregate.read_random(path)[("reach", "constant", "[]")]["mean"] == 1.0
+    path.write_text(json.dumps({"tasks": [{**entry, "standard_error": None}]}))  # what the page prints: checked
+    with pytest.raises(ValueError, match=r"random.json: tasks\[0\]: must hold domain, task, task_kwargs, metric"):
+        aggregate.read_random(path)
+    assert aggregate.read_random(tmp_path / "none.json") == {}  # not measured yet: no task has a mean
+
+
 # --- the rliable aggregates against computations of their own ---------------------------
 
 def hand_iqm(x):
