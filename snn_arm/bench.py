@@ -47,15 +47,15 @@ def settling(n_links: int = 10, times=(0.05, 0.1, 0.15, 0.2, 0.25, 0.3), trials:
 REPEATS = 5  # every timing is the best of this many, the contenders interleaved
 
 
-def _best_of_each(repeats: int, runs: dict) -> dict:
-    """The fastest of ``repeats`` timings of each ``runs[name]()``, taken in turns so that a
-    busy moment of the machine hits all of them alike."""
+def _best_of_each(repeats: int, runs: dict, clock=time.perf_counter) -> dict:
+    """The fastest of ``repeats`` timings of each ``runs[name]()`` on ``clock``, taken in turns so
+    that a busy moment of the machine hits all of them alike."""
     best = dict.fromkeys(runs, math.inf)
     for _ in range(repeats):
         for name, run in runs.items():
-            start = time.perf_counter()
+            start = clock()
             run()
-            best[name] = min(best[name], time.perf_counter() - start)
+            best[name] = min(best[name], clock() - start)
     return best
 
 
@@ -186,12 +186,13 @@ def vector_throughput(domain: str, task: str, n_envs: int = 16, decisions: int =
 
 
 def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: int = 3000, seed: int = 0,
-                 repeats: int = 3) -> dict:
-    """Microseconds per decision of ``env.step`` and of the learner's act + observe on the
-    same observations (recorded first, so the two are timed apart)."""
+                 repeats: int = 3, task_kwargs: dict | None = None) -> dict:
+    """CPU microseconds per decision of ``env.step`` and of the learner's act + observe on the
+    same observations (recorded first, so the two are timed apart); process CPU time, so that
+    other work on the machine does not count (the learner runs on one thread)."""
     from snn_arm import learners, network
 
-    env = suite.load(domain, task, task_kwargs={"random": seed})
+    env = suite.load(domain, task, task_kwargs={**(task_kwargs or {}), "random": seed})
     rng = np.random.default_rng(seed)
     actions = rng.integers(0, 2, (decisions, env.action_spec().shape[0])).astype(np.int8)
     observations, rewards, lasts = [], [], []
@@ -209,7 +210,8 @@ def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: 
             agent.act(observation)
             agent.observe(reward, last)
 
-    seconds = _best_of_each(repeats, {"env": lambda: _play(env, actions), "learner": learner_loop})
+    seconds = _best_of_each(repeats, {"env": lambda: _play(env, actions), "learner": learner_loop},
+                            clock=time.process_time)
     env_seconds, learner_seconds = seconds["env"], seconds["learner"]
     return {"task": f"{domain}/{task}", "learner": learner,
             "env_us_per_decision": 1e6 * env_seconds / decisions,

@@ -91,3 +91,27 @@ def test_the_part_runs_from_its_specs(tmp_path):
     verdicts = json.loads((tmp_path / "verdicts.json").read_text())["beyond_xor"]
     assert len([c for c in verdicts["claims"] if c["group"] == beyond_xor.HIDDEN and c["verdict"] != "-"]) \
         == hidden_methods
+
+
+@pytest.mark.parametrize("factor, met", [(1.9, True), (2.1, False)])
+def test_hidden_layer_cost_verdict_is_on_the_learners_cpu_time_per_decision(monkeypatch, tmp_path, factor, met):
+    """Judged on the learner alone, timed on the spec's own task (its task_kwargs), not on a run's
+    wall time: the same verdict whatever else the machine did while the runs ran."""
+    from snn_arm import bench
+
+    spec = _spec("beyond_xor_bits12")
+    (tmp_path / spec.name).mkdir()
+    (tmp_path / spec.name / "results.json").write_text("{}")
+    calls = []
+
+    def learner_cost(domain, task, learner, params, decisions, task_kwargs):
+        calls.append((domain, task, learner, params, task_kwargs))
+        return {"learner_us_per_decision": 100.0 * (factor if params.get("hidden") else 1.0)}
+
+    monkeypatch.setattr(bench, "learner_cost", learner_cost)
+    rows = beyond_xor.cost_rows(tmp_path, [spec])
+    hidden = [m for m in spec.methods if m.params.get("hidden") and m.learner != "cma_es"]
+    assert len(rows) == len(hidden) >= 1
+    assert all(r["verdict"].startswith("**met**" if met else "**not met**") for r in rows)
+    assert all(f"{100 * factor:.0f} us, {factor:.2f} x" in r["evidence"] for r in rows)
+    assert spec.task_kwargs and calls and all(c[4] == spec.task_kwargs for c in calls)

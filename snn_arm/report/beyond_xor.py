@@ -12,8 +12,8 @@ import pathlib
 
 import numpy as np
 
-from snn_arm import files, stats
 from snn_arm import results as results_lib
+from snn_arm import stats
 from snn_arm.learners import params as learner_params
 from snn_arm.report import thesis
 from snn_arm.suite import reach
@@ -27,6 +27,7 @@ RUNS_LEARNED = 0.9     # the hidden-layer target: at least this fraction of runs
 RUNS_CONVERGED = 1.0   # the exploration target: this fraction of runs at greedy distance 0 and LEARNED
 MIN_RUNS = 30          # runs per method the targets ask for
 COST_FACTOR = 2.0      # a hidden-layer decision costs at most this many two-layer decisions
+COST_DECISIONS = 3000  # decisions the learner cost is timed over
 SAME = thesis.KEEPS_TOLERANCE  # "qualitatively the same": final distances within this (link lengths)
 TARGET_RULES = f"""\
 - *Hidden layer* (every `beyond_*` spec on a complex XOR or parity task): a method with a hidden layer
@@ -36,8 +37,10 @@ TARGET_RULES = f"""\
   least {MIN_RUNS}) end the spec's episodes with the greedy policy on the target (evaluation distance < half a
   link) and a sampled hit rate of at least {LEARNED:.0%} over the last 5 %. **Decision**: the specs run 5 000
   episodes, so "by episode 5 000" is read at the end of the run, for both conditions.
-- *Cost*: the mean wall time per run (the environment's steps included) of a hidden-layer method is at most
-  {COST_FACTOR:g} times that of the two-layer method of the same spec; `snn-arm bench` times the learner alone.
+- *Cost*: the learner's CPU time per decision (its act + observe alone, on the spec's task) of a hidden-layer method
+  is at most {COST_FACTOR:g} times that of the two-layer VF global of the same spec. It is measured when the report is
+  written, as `snn-arm bench` times learners (`bench.learner_cost`: the best of 3 x {COST_DECISIONS} decisions, process
+  CPU time, the environment's steps timed apart); a run's wall time would mix in the machine's load.
 - *CMA-ES with a fixed neuron* (thesis 5.1.1-5.1.2: "despite a small speed up ... qualitatively the same"):
   holds when the final distances (last 5 %) of CMA-ES with and without the fixed neuron differ by at most
   {SAME} link lengths; the speed-up is the difference of the mean distance over every episode.
@@ -141,20 +144,26 @@ def exploration_rows(out, specs) -> list[dict]:
 
 
 def cost_rows(out, specs) -> list[dict]:
+    from snn_arm import bench
+
+    def us(spec, method):
+        return bench.learner_cost(spec.domain, spec.task, method.learner, method.params, decisions=COST_DECISIONS,
+                                  task_kwargs=spec.task_kwargs)["learner_us_per_decision"]
+
     rows = []
     for spec in specs:
         if not _has_results(out, spec):
             continue
-        res = files.read_json(_folder(out, spec) / "results.json", "results file")
         two = [m for m in spec.methods if not _hidden(m) and m.learner == "vf_global"]
         if not two:
             continue
-        base = np.mean(res["methods"][two[0].name]["wall_time_per_run"])
+        base = us(spec, two[0])
         for method in spec.methods:
             if _hidden(method) and method.learner != "cma_es":
-                ratio = np.mean(res["methods"][method.name]["wall_time_per_run"]) / base
-                rows.append(_row(COST, f"`{spec.name}`, {method.name}", _verdict(ratio <= COST_FACTOR, True),
-                                 f"wall time per run {ratio:.2f} x that of {two[0].name}"))
+                cost = us(spec, method)
+                rows.append(_row(COST, f"`{spec.name}`, {method.name}", _verdict(cost <= COST_FACTOR * base, True),
+                                 f"learner CPU time per decision {cost:.0f} us, {cost / base:.2f} x that of "
+                                 f"{two[0].name} ({base:.0f} us)"))
     return rows
 
 
