@@ -167,3 +167,49 @@ def test_the_weights_are_the_policys_table_on_a_one_population_state():
         observation = {"state": np.array(cell)}
         np.testing.assert_array_equal(greedy(observation), table(observation))
 
+
+def test_the_report_part_compares_families_run_by_run(tmp_path):
+    """The part's verdict rows, against the run files read independently: per family its method
+    with the lowest mean final distance over the last 5 %, deep RL's minus it run by run (signed:
+    > 0 is deep RL better), and the verdict the interval gives."""
+    from snn_arm.report import baselines
+
+    specs = {name: spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", runs=3, episodes=120)
+             for name in ("baselines_reach_constant", "fig5_2_constant")}
+    for name, spec in specs.items():
+        runner.run_spec(spec, tmp_path / name, workers=1, progress_bar=False)
+    ours = specs["baselines_reach_constant"]
+    rows = baselines.claims(tmp_path, [ours])
+    baselines.figures(tmp_path, [ours])
+    assert (tmp_path / ours.name / "figures" / "versus_snn.png").exists()
+
+    def last5(spec, m):  # per run: mean final distance over the last 5 % of episodes, from the run files
+        n = results.last5_episodes(spec)
+        return np.array([r["final_distance"][-n:].mean() for r in results.load_runs(tmp_path / spec.name, spec, m)])
+
+    def best(spec, learners):
+        return min((last5(spec, m) for m in spec.methods if m.learner in learners), key=np.mean)
+
+    deep = best(ours, ("ppo", "a2c"))
+    for family, learners in (("SNN rules", ("reinforce", "vf_local", "vf_global")), ("black box", ("cma_es",))):
+        (row,) = [r for r in rows if r["claim"] == f"{ours.name}: deep RL against the {family}"]
+        d = stats.bootstrap_ci(best(specs["fig5_2_constant"], learners) - deep)  # lower distance is better
+        verdict = "deep RL ahead" if d[1] > 0 else f"{family} ahead" if d[2] < 0 else "level"
+        assert row["verdict"] == f"**{verdict}**"
+        assert stats.fmt_ci(*d) in row["evidence"]
+    assert [r["claim"] for r in rows if r["spec"] is None] == ["Tasks deep RL solves that no SNN rule does",
+                                                               "Tasks an SNN rule solves that deep RL does not"]
+
+
+def test_every_baselines_spec_has_a_sweep_holding_its_own_settings():
+    from snn_arm import sweep
+    from snn_arm.report import baselines
+
+    for name in baselines.BESIDE:
+        s = sweep.load_sweep(ROOT / "tasks" / "sweeps" / "baselines" / f"{name.removeprefix('baselines_')}.toml")
+        assert s.base.name == name and s.confirm is not None and s.confirm["seed"] != s.base.seed
+        assert {m.learner: {p for p, _ in s.fields[m.name]} for m in s.base.methods} == {
+            "ppo": {"learning_rate", "n_steps"}, "a2c": {"learning_rate", "n_steps"}}
+        for m in s.base.methods:
+            for (path, values), (_, own) in zip(s.fields[m.name], sweep.spec_setting(s, m)):
+                assert own in values, (name, m.name, path)

@@ -21,9 +21,9 @@ import numpy as np
 from snn_arm import files, runner, suite
 from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
-from snn_arm.report import beyond_xor, delayed, thesis
+from snn_arm.report import baselines, beyond_xor, delayed, thesis
 
-PARTS = {"thesis": thesis, "beyond_xor": beyond_xor, "delayed": delayed}
+PARTS = {"thesis": thesis, "beyond_xor": beyond_xor, "delayed": delayed, "baselines": baselines}
 QUICK = {"runs": 3, "episode_scale": 0.25}  # a first look: minutes on 2 cores, not the thesis's settings
 
 
@@ -165,7 +165,9 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
             paths = find_specs(tasks_dir, name)
         except FileNotFoundError:
             continue  # a tasks folder without this part's specs (e.g. a copy of the thesis's alone)
-        declared = {d.name: d for d in (spec_lib.load_spec(p) for p in paths)}
+        # Read as data (stored): only their runs and episodes are compared, and a part's learners need not
+        # be installed to write the report of the others (the deep-RL baselines without PyTorch).
+        declared = {d.name: d for d in (spec_lib.load_spec(p, stored=True) for p in paths)}
         specs = [s for s in (stored_spec(out, n) for n in declared) if s is not None]
         if not specs:
             continue

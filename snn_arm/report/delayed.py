@@ -73,7 +73,7 @@ def _describe(method: spec_lib.Method) -> str:
     return ", ".join(f"{k} {v:g}" for k, v in method.params.items())
 
 
-def _is_sparse(spec) -> bool:
+def is_sparse(spec) -> bool:
     return spec.task.endswith("_sparse") or spec.task_kwargs.get("reward") == "sparse"
 
 
@@ -151,7 +151,7 @@ def _navigate_section(out, spec) -> list[str]:
 
 def _navigate_claim(out, spec) -> dict:
     rows = navigate_rows(out, spec)
-    if _is_sparse(spec) and not spec.task.startswith("maze"):
+    if is_sparse(spec) and not spec.task.startswith("maze"):
         verdict, evidence = navigate_verdict(spec, rows)
         return {"claim": "Target (sparse navigation)", "verdict": verdict, "evidence": evidence}
     best = max(rows, key=lambda row: row[3][0])  # the goal asks what any method reaches

@@ -1,0 +1,197 @@
+"""The report part "Deep-RL baselines": Stable-Baselines3's PPO and A2C (``snn_arm.learners.deep``)
+on the tasks of the SNN specs they sit beside — the same task, settings, episode budget, seeds
+and evaluation — and which family is ahead, task by task.
+
+Every verdict is computed by the rules in ``RULES`` from the two specs' summaries (results.json,
+made from the run files: per run, its last 5 % of episodes); intervals are 95 % bootstrap ones of
+the run-by-run differences (``snn_arm.stats``): run r of both specs met the same task states, its
+seeds being the spec's seed and r alone.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from snn_arm import files, stats, suite
+from snn_arm import results as results_lib
+from snn_arm import spec as spec_lib
+from snn_arm.learners import plugins
+from snn_arm.report import delayed
+
+TITLE = "Deep-RL baselines on the same tasks"
+SPEC_GLOB = "baselines_*.toml"
+DEEP = "deep RL"  # the family of snn_arm.learners.deep's learners (plugins.FAMILIES)
+
+# The spec each baselines spec sits beside: the same task, task settings, episodes, seed and evaluation
+# (tests/test_baselines.py checks it).
+BESIDE = {
+    "baselines_reach_constant": "fig5_2_constant",
+    "baselines_reach_binary": "fig5_2_binary",
+    "baselines_reach_complex_constant": "fig5_4_complex_constant",
+    "baselines_reach_complex_bit": "fig5_5_complex_bit",
+    "baselines_reach_complex_or": "fig5_6_complex_or",
+    "baselines_reach_complex_xor": "fig5_7_complex_xor",
+    "baselines_reach_complex_parity": "beyond_parity_hidden",
+    "baselines_navigate_default": "fig5_12_navigate",
+    "baselines_navigate_sparse": "beyond_navigate_sparse",
+    "baselines_navigate_maze": "beyond_maze",
+    "baselines_cartpole_balance": "beyond_cartpole",
+    "baselines_cartpole_swingup": "beyond_cartpole_swingup",
+    "baselines_pendulum_swingup": "beyond_pendulum",
+}
+SOLVED_HITS = 0.9  # reach and navigate/default: solved at a mean sampled hit rate >= this over the last 5 %
+
+RULES = f"""\
+- Each baselines spec is compared with the spec it sits beside ({", ".join(f"`{b}`" for b in BESIDE.values())}),
+  whose methods are the *SNN rules* (the spiking network's reward-modulated rules) and the *black box* (CMA-ES);
+  the *deep-RL* family is PPO and A2C. A family's entry on a task is its method with the best mean.
+- The metric: the mean return over the last 5 % of episodes on dm_control's tasks; the sampled hit rate over the
+  last 5 % on sparse navigation and the maze (their goals are about hits); the final distance over the last 5 %
+  (lower is better) on reach and navigate/default. *Ahead*: the 95 % bootstrap interval of the run-by-run difference
+  of the two families' entries (run r against run r, the same task states, over the runs both specs have)
+  excludes 0; otherwise *level*.
+- *Solved*: dm_control's return targets ({", ".join(f"{v:.0f} on {d}/{t}"
+                                           for (d, t), v in delayed.RETURN_TARGETS.items())}); sparse navigation
+  when >= {delayed.NAVIGATE_RUNS:.0%} of the runs hit in >= {delayed.NAVIGATE_HITS:.0%} of their last 5 %;
+  the maze at a mean hit rate >= {delayed.MAZE_HITS:.0%}; reach and navigate/default at a mean sampled hit rate
+  >= {SOLVED_HITS:.0%} over the last 5 %.
+"""
+
+
+def _summary(out, name) -> dict | None:
+    path = pathlib.Path(out) / name / "results.json"
+    return files.read_json(path, "results file") if path.exists() else None
+
+
+def metric(spec: spec_lib.Spec) -> tuple[str, int]:
+    """(summary key per run, +1 when higher is better / -1 when lower is)."""
+    if suite.score(spec.domain) == "return":
+        return "last5_return_per_run", 1
+    if spec.domain == "navigate" and (delayed.is_sparse(spec) or spec.task.startswith("maze")):
+        return "last5_hit_rate_per_run", 1
+    return "last5_final_distance_per_run", -1
+
+
+def solved(spec: spec_lib.Spec, m: dict) -> bool:
+    """Whether a method's summary meets the task's target (``RULES``)."""
+    if suite.score(spec.domain) == "return":
+        return float(np.mean(m["last5_return_per_run"])) >= delayed.RETURN_TARGETS[(spec.domain, spec.task)]
+    hits = np.asarray(m["last5_hit_rate_per_run"], float)
+    if spec.domain == "navigate" and spec.task.startswith("maze"):
+        return float(hits.mean()) >= delayed.MAZE_HITS
+    if spec.domain == "navigate" and delayed.is_sparse(spec):
+        return float((hits >= delayed.NAVIGATE_HITS).mean()) >= delayed.NAVIGATE_RUNS
+    return float(hits.mean()) >= SOLVED_HITS
+
+
+def _entries(spec, summary) -> dict:
+    """{family: (method name, its summary)}: per family the method with the best mean."""
+    key, sign = metric(spec)
+    best = {}
+    for name, m in summary["methods"].items():
+        fam = plugins.family(m["learner"])
+        if fam not in best or sign * np.mean(m[key]) > sign * np.mean(best[fam][1][key]):
+            best[fam] = (name, m)
+    return best
+
+
+def compare(spec, beside, ours: dict, theirs: dict) -> dict:
+    """The deep-RL entry against each family of the spec beside: per family, the run-by-run
+    difference (deep RL minus it, signed so that > 0 means deep RL is better) and the verdict."""
+    key, sign = metric(spec)
+    deep = _entries(spec, ours).get(DEEP)
+    rows = {}
+    if deep is None:
+        return rows
+    for fam, (name, m) in _entries(beside, theirs).items():
+        n = min(len(deep[1][key]), len(m[key]))
+        d = stats.bootstrap_ci(sign * (np.asarray(deep[1][key][:n], float) - np.asarray(m[key][:n], float)))
+        verdict = "deep RL ahead" if d[1] > 0 else f"{fam} ahead" if d[2] < 0 else "level"
+        rows[fam] = {"deep": deep[0], "other": name, "runs": n, "difference": d, "verdict": verdict,
+                     "deep_solved": solved(spec, deep[1]), "other_solved": solved(beside, m)}
+    return rows
+
+
+def _pairs(out, specs):
+    for spec in specs:
+        name = BESIDE.get(spec.name)
+        theirs = _summary(out, name) if name else None
+        beside = results_lib.summary_spec(pathlib.Path(out) / name) if theirs else None
+        yield spec, name, beside, _summary(out, spec.name), theirs
+
+
+def claims(out, specs) -> list[dict]:
+    """Per baselines spec: which family is ahead on its task; then which tasks deep RL solves that no
+    SNN rule does, and the reverse."""
+    rows, deep_only, snn_only = [], [], []
+    for spec, name, beside, ours, theirs in _pairs(out, specs):
+        if theirs is None:
+            rows.append({"claim": f"{spec.name}: deep RL against the SNN rules", "verdict": "**not compared**",
+                         "evidence": f"no results of {name or 'a spec beside it'} in this folder", "spec": spec.name})
+            continue
+        found = compare(spec, beside, ours, theirs)
+        for fam, c in found.items():
+            key = metric(spec)[0].replace("last5_", "").replace("_per_run", "").replace("_", " ")
+            rows.append({"claim": f"{spec.name}: deep RL against the {fam}", "verdict": f"**{c['verdict']}**",
+                         "evidence": f"{c['deep']} minus {c['other']} ({name}), {key} over the last 5 %, better "
+                                     f"when > 0, run by run over {c['runs']} runs: {stats.fmt_ci(*c['difference'])}",
+                         "spec": spec.name})
+        snn = found.get("SNN rules")
+        if snn is not None:
+            task = f"{spec.domain}/{spec.task}"
+            if snn["deep_solved"] and not snn["other_solved"]:
+                deep_only.append(task)
+            if snn["other_solved"] and not snn["deep_solved"]:
+                snn_only.append(task)
+    compared = [r for r in rows if r["verdict"] != "**not compared**"]
+    if compared:
+        rows.append({"claim": "Tasks deep RL solves that no SNN rule does", "spec": None,
+                     "verdict": f"**{len(deep_only)}**", "evidence": ", ".join(deep_only) or "none"})
+        rows.append({"claim": "Tasks an SNN rule solves that deep RL does not", "spec": None,
+                     "verdict": f"**{len(snn_only)}**", "evidence": ", ".join(snn_only) or "none"})
+    return rows
+
+
+def section(out, specs, rows) -> list[str]:
+    lines = ["### Deep RL beside the spiking network", ""]
+    for spec, name, beside, ours, theirs in _pairs(out, specs):
+        key, _ = metric(spec)
+        label = key.replace("last5_", "").replace("_per_run", "").replace("_", " ")
+        lines += [f"**{spec.name}** — {spec.domain}/{spec.task}, {spec.runs} runs x {spec.episodes} episodes, beside "
+                  f"`{name}`", "", f"| method | family | spec | {label}, last 5 % [95 % CI] | solved |",
+                  "|---|---|---|---|---|"]
+        for s, summary in ((spec, ours), (beside, theirs)):
+            for method, m in (summary or {"methods": {}})["methods"].items():
+                ci = stats.bootstrap_ci(m[key])
+                fmt = stats.fmt_ci(*ci, percent=True) if "hit_rate" in key else stats.fmt_ci(*ci, digits=3)
+                lines.append(f"| {method} | {plugins.family(m['learner'])} | {s.name} | {fmt} | "
+                             f"{'yes' if solved(s, m) else 'no'} |")
+        lines += [""] + [f"- {r['claim'].split(': ', 1)[1]} — {r['verdict']}: {r['evidence']}"
+                         for r in rows if r["spec"] == spec.name] + [""]
+    lines += [f"- {r['claim']} — {r['verdict']}: {r['evidence']}" for r in rows if r["spec"] is None]
+    lines += ["", "How the verdicts are decided:", "", RULES, ""]
+    return lines
+
+
+def figures(out, specs) -> None:
+    """Per baselines spec, every method's per-run metric beside the methods of the spec it sits
+    beside (one dot per run), into the baselines spec's figures folder."""
+    from snn_arm import plots
+
+    for spec, name, _, ours, theirs in _pairs(out, specs):
+        key, sign = metric(spec)
+        methods = [(method, m) for summary in (ours, theirs) if summary for method, m in summary["methods"].items()]
+        fig, ax = plots.plt.subplots(figsize=(8, 0.5 + 0.45 * len(methods)), layout="constrained")
+        for k, (_, m) in enumerate(methods):
+            values = np.asarray(m[key], float)
+            ax.plot(values, np.full(values.size, k) + np.linspace(-0.15, 0.15, values.size), "o", ms=3, alpha=0.6)
+            ax.plot([values.mean()] * 2, [k - 0.3, k + 0.3], color="k", lw=1.5)
+        ax.set_yticks(range(len(methods)), [f"{method} ({plugins.family(m['learner'])})" for method, m in methods])
+        ax.invert_yaxis()
+        label = key.replace("last5_", "").replace("_per_run", "").replace("_", " ")
+        ax.set(xlabel=f"{label}, last 5 % of episodes ({'higher' if sign > 0 else 'lower'} is better)")
+        ax.set_title(f"{spec.domain}/{spec.task}: one dot per run, bar: mean; beside {name}", fontsize=10)
+        ax.grid(alpha=0.3, axis="x")
+        plots._save(fig, plots.figures_dir(pathlib.Path(out) / spec.name) / "versus_snn.png")
