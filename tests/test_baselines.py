@@ -4,6 +4,7 @@ They need the extra ``[baselines]`` (Stable-Baselines3 and PyTorch, which CI ins
 only the first test runs: a spec naming them fails in one line that says what to install.
 """
 
+import json
 import pathlib
 import sys
 
@@ -168,8 +169,8 @@ def test_the_weights_are_the_policys_table_on_a_one_population_state():
         np.testing.assert_array_equal(greedy(observation), table(observation))
 
 
-def test_the_report_part_compares_families_run_by_run(tmp_path):
-    """The part's verdict rows, against the run files read independently: per family its method
+def test_the_baselines_page_compares_families_run_by_run(tmp_path):
+    """BASELINES.md's verdict rows, against the run files read independently: per family its method
     with the lowest mean final distance over the last 5 %, deep RL's minus it run by run (signed:
     > 0 is deep RL better), and the verdict the interval gives."""
     from snn_arm.report import baselines
@@ -179,9 +180,13 @@ def test_the_report_part_compares_families_run_by_run(tmp_path):
     for name, spec in specs.items():
         runner.run_spec(spec, tmp_path / name, workers=1, progress_bar=False)
     ours = specs["baselines_reach_constant"]
-    rows = baselines.claims(tmp_path, [ours])
     baselines.figures(tmp_path, [ours])
-    assert (tmp_path / ours.name / "figures" / "versus_snn.png").exists()
+    page = baselines.write(tmp_path, ROOT / "tasks").read_text()
+    rows = json.loads((tmp_path / baselines.VERDICTS).read_text())["claims"]
+    assert "Scaled down: baselines_reach_constant 3 x 120 runs x episodes" in page
+    assert "baselines_reach_binary" in page.split("not run yet: ")[1].split("\n")[0]
+    assert "![versus_snn](baselines_reach_constant/figures/versus_snn.png)" in page
+    assert all(f"{r['verdict']}: {r['evidence']}" in page for r in rows)
 
     def last5(spec, m):  # per run: mean final distance over the last 5 % of episodes, from the run files
         n = results.last5_episodes(spec)

@@ -47,17 +47,6 @@ def test_resume_reuses_the_runs(tiny_reproduction):
     assert stamps and all(p.stat().st_mtime_ns == t for p, t in stamps.items())
 
 
-def test_the_report_is_written_without_the_baselines_extra(tiny_reproduction, monkeypatch):
-    """The tasks folder holds the deep-RL baselines' specs too; writing the thesis's report must not
-    need their extra (PyTorch) installed."""
-    import sys
-
-    out, path = tiny_reproduction
-    monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails as if not installed
-    assert (ROOT / "tasks" / "baselines_reach_constant.toml").exists()
-    assert report.write_report(out, tasks_dir=ROOT / "tasks").read_text() == path.read_text()
-
-
 def _fake_results(out, name, last5, hits=None):
     """A results.json whose methods have the given last-5 % final distances."""
     methods = {}

@@ -23,7 +23,10 @@ from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
 from snn_arm.report import baselines, beyond_xor, delayed, thesis
 
-PARTS = {"thesis": thesis, "beyond_xor": beyond_xor, "delayed": delayed, "baselines": baselines}
+PARTS = {"thesis": thesis, "beyond_xor": beyond_xor, "delayed": delayed}  # the parts of REPORT.md
+# Parts with a page of their own beside REPORT.md, written from the specs' summaries alone (so from the
+# committed folder, whose run files are not kept): the deep-RL baselines against the SNN specs (BASELINES.md).
+PAGES = {"baselines": baselines}
 QUICK = {"runs": 3, "episode_scale": 0.25}  # a first look: minutes on 2 cores, not the thesis's settings
 
 
@@ -53,7 +56,7 @@ def scaled(spec: spec_lib.Spec, runs: int | None, episode_scale: float | None) -
 
 def find_specs(tasks_dir, part: str = "thesis") -> list[pathlib.Path]:
     """The spec files of a part, in the thesis's figure order."""
-    globs = PARTS[part].SPEC_GLOB
+    globs = {**PARTS, **PAGES}[part].SPEC_GLOB
     globs = (globs,) if isinstance(globs, str) else globs
     paths = sorted({p for glob in globs for p in pathlib.Path(tasks_dir).glob(glob)}, key=_figure_order)
     if not paths:
@@ -71,13 +74,14 @@ def _figure_order(path: pathlib.Path):
 def reproduce(out, tasks_dir="tasks", parts=("thesis",), quick=False, runs=None, episode_scale=None,
               workers=None, resume=False, progress_bar=True) -> pathlib.Path:
     """Runs the specs of ``parts`` into ``out/<spec>``, makes the figures, writes ``out/REPORT.md``
-    (with every part that has results in ``out``)."""
+    (with every part that has results in ``out``) when a part of it ran, and each page of ``PAGES``
+    that ran (BASELINES.md); returns the path of the last written."""
     from snn_arm import plots
 
     out = pathlib.Path(out)
-    unknown = [p for p in parts if p not in PARTS]
+    unknown = [p for p in parts if p not in PARTS and p not in PAGES]
     if unknown or not parts:
-        raise ValueError(f"unknown report part {(unknown or [''])[0]!r}; valid parts: {', '.join(PARTS)}")
+        raise ValueError(f"unknown report part {(unknown or [''])[0]!r}; valid parts: {', '.join([*PARTS, *PAGES])}")
     if quick:
         runs = QUICK["runs"] if runs is None else runs
         episode_scale = QUICK["episode_scale"] if episode_scale is None else episode_scale
@@ -89,8 +93,11 @@ def reproduce(out, tasks_dir="tasks", parts=("thesis",), quick=False, runs=None,
             runner.run_spec(spec, out / spec.name, workers=workers, resume=resume, progress_bar=progress_bar)
         for spec in specs:
             plots.make_figures(out / spec.name)
-        PARTS[part].figures(out, specs)
-    return write_report(out, tasks_dir, reproduce_seconds=time.perf_counter() - started)
+        {**PARTS, **PAGES}[part].figures(out, specs)
+    written = [PAGES[part].write(out, tasks_dir) for part in parts if part in PAGES]
+    if any(part in PARTS for part in parts):
+        written.append(write_report(out, tasks_dir, reproduce_seconds=time.perf_counter() - started))
+    return written[-1]
 
 
 # --- the report ----------------------------------------------------------------------
@@ -165,9 +172,7 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
             paths = find_specs(tasks_dir, name)
         except FileNotFoundError:
             continue  # a tasks folder without this part's specs (e.g. a copy of the thesis's alone)
-        # Read as data (stored): only their runs and episodes are compared, and a part's learners need not
-        # be installed to write the report of the others (the deep-RL baselines without PyTorch).
-        declared = {d.name: d for d in (spec_lib.load_spec(p, stored=True) for p in paths)}
+        declared = {d.name: d for d in (spec_lib.load_spec(p) for p in paths)}
         specs = [s for s in (stored_spec(out, n) for n in declared) if s is not None]
         if not specs:
             continue

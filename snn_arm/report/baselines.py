@@ -1,6 +1,8 @@
-"""The report part "Deep-RL baselines": Stable-Baselines3's PPO and A2C (``snn_arm.learners.deep``)
-on the tasks of the SNN specs they sit beside — the same task, settings, episode budget, seeds
-and evaluation — and which family is ahead, task by task.
+"""The report's page "Deep-RL baselines" (BASELINES.md beside REPORT.md): Stable-Baselines3's PPO
+and A2C (``snn_arm.learners.deep``) on the tasks of the SNN specs they sit beside — the same task,
+settings, episode budget, seeds and evaluation — and which family is ahead, task by task. Written
+from the summaries alone (``write``), so the committed report folder, which keeps no run files, can
+be compared with the baselines' runs whenever they are added.
 
 Every verdict is computed by the rules in ``RULES`` from the two specs' summaries (results.json,
 made from the run files: per run, its last 5 % of episodes); intervals are 95 % bootstrap ones of
@@ -22,6 +24,7 @@ from snn_arm.report import delayed
 
 TITLE = "Deep-RL baselines on the same tasks"
 SPEC_GLOB = "baselines_*.toml"
+PAGE, VERDICTS = "BASELINES.md", "baselines_verdicts.json"
 DEEP = "deep RL"  # the family of snn_arm.learners.deep's learners (plugins.FAMILIES)
 
 # The spec each baselines spec sits beside: the same task, task settings, episodes, seed and evaluation
@@ -195,3 +198,33 @@ def figures(out, specs) -> None:
         ax.set_title(f"{spec.domain}/{spec.task}: one dot per run, bar: mean; beside {name}", fontsize=10)
         ax.grid(alpha=0.3, axis="x")
         plots._save(fig, plots.figures_dir(pathlib.Path(out) / spec.name) / "versus_snn.png")
+
+
+def _label(specs, tasks_dir) -> str:
+    """Whether the baselines specs ran with their own runs and episodes, and which have not run."""
+    declared = {p.stem: spec_lib.load_spec(p, stored=True) for p in sorted(pathlib.Path(tasks_dir).glob(SPEC_GLOB))}
+    scaled = [s for s in specs if s.name in declared and (s.runs, s.episodes) != (declared[s.name].runs,
+                                                                                  declared[s.name].episodes)]
+    missing = [n for n in declared if n not in {s.name for s in specs}]
+    label = ("Scaled down: " + ", ".join(f"{s.name} {s.runs} x {s.episodes}" for s in scaled) + " runs x episodes"
+             if scaled else "The specs' own runs and episodes")
+    return label + (f"; not run yet: {', '.join(missing)}" if missing else "")
+
+
+def write(out, tasks_dir="tasks") -> pathlib.Path:
+    """``out/BASELINES.md`` and ``out/baselines_verdicts.json`` from the summaries in ``out``: every
+    baselines spec of ``tasks_dir`` that has one, against the SNN spec it sits beside."""
+    out = pathlib.Path(out)
+    names = sorted(p.stem for p in pathlib.Path(tasks_dir).glob(SPEC_GLOB))
+    specs = [results_lib.summary_spec(out / n) for n in names if (out / n / "results.json").exists()]
+    if not specs:
+        raise FileNotFoundError(f"no results in {out} of any baselines spec ({tasks_dir}/{SPEC_GLOB})")
+    rows, label = claims(out, specs), _label(specs, tasks_dir)
+    lines = [f"# {TITLE}", "", f"> {label}", ""] + section(out, specs, rows)
+    for spec in specs:
+        pngs = sorted((out / spec.name).glob("figures/*.png"), key=lambda p: (p.stem != "versus_snn", p.stem))
+        lines += [f"![{png.stem}]({png.relative_to(out).as_posix()})" for png in pngs] + [""]
+    files.write_json(out / VERDICTS, {"label": label, "claims": rows}, indent=1)
+    path = out / PAGE
+    files.atomic_write(path, lambda f: f.write("\n".join(lines).encode()))
+    return path
