@@ -11,10 +11,14 @@ all by rliable, Agarwal et al., NeurIPS 2021). docs/leaderboard.md, "Across task
 - A *task* of the aggregate is a section of the board (a task with its arguments, at one training
   budget); a method's runs on it are those of its tuned row (its best setting, confirmed on fresh seeds;
   its spec's setting where it is not tuned). A family's runs on a task are those of its best method there.
+  Tasks with other numbers of runs keep all their runs and weigh alike (``by_tasks``; ``stats``).
 """
 
 from __future__ import annotations
 
+import ast
+import hashlib
+import json
 import math
 import pathlib
 
@@ -58,8 +62,19 @@ def task_key(domain: str, task: str, task_kwargs: dict) -> tuple:
 
 
 def task_text(key: tuple) -> str:
+    """A task key as text: "domain/task (argument value, ...)"; a map (a string of several lines) by its size
+    and the start of its SHA-256, so that two maps have two names."""
     domain, name, kwargs = key
-    return f"{domain}/{name}" + ("" if kwargs == "[]" else f" ({kwargs})")
+    items = ast.literal_eval(kwargs)  # task_key's repr of the sorted arguments
+
+    def argument(k, v):
+        if isinstance(v, str) and "\n" in v.strip("\n"):
+            rows = v.strip("\n").split("\n")
+            digest = hashlib.sha256(v.encode()).hexdigest()[:8]
+            return f"{k}: a {max(map(len, rows))} x {len(rows)} map, sha256 {digest}"
+        return f"{k} {v if isinstance(v, str) else json.dumps(v)}"
+
+    return f"{domain}/{name}" + (f" ({', '.join(argument(k, v) for k, v in items)})" if items else "")
 
 
 def normalise(values, random_mean: float, goal: float) -> np.ndarray:
@@ -152,12 +167,14 @@ def write_random(tasks: list[tuple[str, str, dict]], path, command: str, progres
 
 def tuned_rows(section: list[dict]) -> list[dict]:
     """Per method of a board section its tuned row: the best setting (confirmed on fresh seeds), else its spec
-    setting; finished rows only."""
+    setting (of several sources' spec rows, a sweep's and a report folder's, the one with the most runs, the
+    first of those); finished rows only."""
     by_method: dict = {}
     for r in section:
         if r["status"] == "done":
             by_method.setdefault((r["method"], r["learner"]), []).append(r)
-    return [next((r for r in rs if r["role"] in ("best", "spec = best")), rs[0]) for rs in by_method.values()]
+    return [next((r for r in rs if r["role"] in ("best", "spec = best")), max(rs, key=lambda r: r["runs"]))
+            for rs in by_method.values()]
 
 
 def scores(sections: dict, randoms: dict) -> tuple[dict, dict, list]:
@@ -179,11 +196,16 @@ def scores(sections: dict, randoms: dict) -> tuple[dict, dict, list]:
     return tasks, methods, left_out
 
 
-def matrix(by_task: dict, keys) -> np.ndarray:
-    """(runs x tasks) of the normalised scores on ``keys``: every task keeps its first n runs, n the fewest any
-    of them has (rliable's stratified bootstrap needs as many runs on every task)."""
-    n = min(len(by_task[k]) for k in keys)
-    return np.stack([by_task[k][:n] for k in keys], axis=1)
+def by_tasks(by_task: dict, keys) -> list[np.ndarray]:
+    """The normalised scores on ``keys``, each task's runs, all of them: with as many runs on every task the stats
+    are rliable's on the (runs x tasks) matrix; with other numbers, every task weighs the same (``stats``)."""
+    return [np.asarray(by_task[k], float) for k in keys]
+
+
+def runs_text(tasks: list[np.ndarray]) -> str:
+    """How many runs per task: "30", or "10-30" when the tasks have other numbers."""
+    sizes = sorted({t.size for t in tasks})
+    return str(sizes[0]) if len(sizes) == 1 else f"{sizes[0]}-{sizes[-1]}"
 
 
 def families(methods: dict) -> dict:
@@ -212,8 +234,8 @@ def summarise(sections: dict, randoms: dict) -> dict:
            "improvement": [], "profiles": {}}
     if len(fams) >= 1 and common:
         for fam, by_task in fams.items():
-            x = matrix({k: v for k, (_, v) in by_task.items()}, common)
-            out["families"][fam] = {"aggregate": stats.aggregate_ci(x), "runs": x.shape[0],
+            x = by_tasks({k: v for k, (_, v) in by_task.items()}, common)
+            out["families"][fam] = {"aggregate": stats.aggregate_ci(x), "runs": runs_text(x),
                                     "members": sorted({by_task[k][0] for k in common})}
             out["profiles"][fam] = stats.performance_profile(x, PROFILE_TAUS)
     names = list(fams)
@@ -221,13 +243,13 @@ def summarise(sections: dict, randoms: dict) -> dict:
         for b in names[i + 1:]:
             shared = [k for k in tasks if k in fams[a] and k in fams[b]]
             if shared:
-                xa = matrix({k: v for k, (_, v) in fams[a].items()}, shared)
-                xb = matrix({k: v for k, (_, v) in fams[b].items()}, shared)
+                xa = by_tasks({k: v for k, (_, v) in fams[a].items()}, shared)
+                xb = by_tasks({k: v for k, (_, v) in fams[b].items()}, shared)
                 out["improvement"].append((a, b, len(shared), stats.improvement_ci(xa, xb)))
     for (name, learner), by_task in methods.items():
         keys = [k for k in tasks if k in by_task]
-        x = matrix(by_task, keys)
-        out["methods"][(name, learner)] = {"family": plugins.family(learner), "tasks": len(keys), "runs": x.shape[0],
+        x = by_tasks(by_task, keys)
+        out["methods"][(name, learner)] = {"family": plugins.family(learner), "tasks": len(keys), "runs": runs_text(x),
                                            "aggregate": stats.aggregate_ci(x)}
     return out
 

@@ -96,14 +96,80 @@ def _matrix(scores, what: str) -> np.ndarray:
     return x
 
 
+def _tasks(scores, what: str) -> tuple[np.ndarray | None, list[np.ndarray]]:
+    """(the (runs x tasks) matrix, or None when the tasks have other numbers of runs; the runs of each task).
+    ``scores``: a (runs x tasks) array, or a list with each task's runs (a 1-D array each, of any lengths)."""
+    if isinstance(scores, np.ndarray):
+        x = _matrix(scores, what)
+        return x, list(x.T)
+    tasks = [np.asarray(t, float) for t in scores]
+    if not tasks or any(t.ndim != 1 or t.size == 0 for t in tasks):
+        raise ValueError(f"{what}: need the runs (a non-empty list of scores) of each of one or more tasks")
+    if len({t.size for t in tasks}) == 1:
+        return _matrix(np.stack(tasks, axis=1), what), tasks
+    bad = sum(int((~np.isfinite(t)).sum()) for t in tasks)
+    if bad:
+        raise ValueError(f"{what}: {bad} of {sum(t.size for t in tasks)} scores are not finite")
+    return None, tasks
+
+
+# --- other numbers of runs per task ------------------------------------------------------
+# rliable's stratified bootstrap (library.StratifiedBootstrap) resamples a (runs x tasks) matrix: as many runs on
+# every task. Where the tasks have other numbers of runs, each task is passed as an array of its own to rliable's
+# independent stratified bootstrap (StratifiedIndependentBootstrap: each task's runs resampled among themselves,
+# as many as it has), and the statistics weigh every task alike, each run of task k by 1 / (tasks x runs of k):
+# with as many runs on every task they are rliable's (the IQM up to where its trimming cuts between two values).
+
+def weighted_iqm(tasks: list[np.ndarray]) -> float:
+    """The interquartile mean of the runs' scores on all the tasks, every task weighing the same: the mean of the
+    middle half of the score distribution in which each run of task k has weight 1 / (tasks x runs of k) (a run
+    straddling a quartile counts with the part of its weight inside)."""
+    values = np.concatenate(tasks)
+    weights = np.concatenate([np.full(t.size, 1.0 / (len(tasks) * t.size)) for t in tasks])
+    order = np.argsort(values, kind="stable")
+    v, w = values[order], weights[order]
+    high = np.cumsum(w)
+    inside = np.clip(np.minimum(high, 0.75) - np.maximum(high - w, 0.25), 0.0, None)
+    return float(v @ inside / inside.sum())
+
+
+def weighted_optimality_gap(tasks: list[np.ndarray]) -> float:
+    """The mean shortfall below 1, per task, averaged over the tasks."""
+    return float(np.mean([np.mean(1.0 - np.minimum(t, 1.0)) for t in tasks]))
+
+
+def _columns(arrays) -> list[np.ndarray]:
+    return [a[:, 0] for a in arrays]
+
+
+def _interval(arrays: list[np.ndarray], func, level: float, resamples: int, seed: int):
+    """rliable's independent stratified bootstrap of per-task arrays (runs x 1 each): percentile intervals."""
+    from rliable import library
+
+    with _global_seed(seed):
+        _, intervals = library.get_interval_estimates({"x": [a[:, None] for a in arrays]}, func, reps=resamples,
+                                                      confidence_interval_size=level)
+    return intervals["x"]
+
+
 def aggregate_ci(scores, level: float = LEVEL, resamples: int = AGGREGATE_RESAMPLES, seed: int = 0) -> dict:
-    """``{"IQM": (point, low, high), "optimality gap": (...)}`` of a (runs x tasks) matrix of normalised
-    scores: the interquartile mean of all runs' scores (the mean of the middle 50 %) and the optimality
+    """``{"IQM": (point, low, high), "optimality gap": (...)}`` of normalised scores (a (runs x tasks) matrix, or
+    each task's runs): the interquartile mean of all runs' scores (the mean of the middle 50 %) and the optimality
     gap (the mean shortfall below 1, ``mean(1 - min(score, 1))``), with stratified-bootstrap ``level``
-    intervals (runs resampled with replacement within each task; percentile intervals)."""
+    intervals (runs resampled with replacement within each task; percentile intervals). Tasks with other
+    numbers of runs: every task weighing the same (``weighted_iqm``, ``weighted_optimality_gap``)."""
     from rliable import library, metrics
 
-    x = _matrix(scores, "aggregate")
+    x, tasks = _tasks(scores, "aggregate")
+    if x is None:
+        def weighted(*arrays):
+            columns = _columns(arrays)
+            return np.array([weighted_iqm(columns), weighted_optimality_gap(columns)])
+
+        points = [weighted_iqm(tasks), weighted_optimality_gap(tasks)]
+        intervals = _interval(tasks, weighted, level, resamples, seed)
+        return {name: (float(points[k]), float(intervals[0, k]), float(intervals[1, k]))
+                for k, name in enumerate(AGGREGATES)}
 
     def func(s):
         return np.array([metrics.aggregate_iqm(s), metrics.aggregate_optimality_gap(s)])
@@ -124,20 +190,32 @@ def _improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.array([np.mean(greater + 0.5 * ties)])
 
 
+def _improvement_by_task(xs: list[np.ndarray], ys: list[np.ndarray]) -> np.ndarray:
+    """``_improvement`` of tasks with other numbers of runs: per task, then averaged over the tasks."""
+    return np.array([np.mean([_improvement(x[:, None], y[:, None])[0] for x, y in zip(xs, ys)])])
+
+
 def improvement_ci(x, y, level: float = LEVEL, resamples: int = AGGREGATE_RESAMPLES, seed: int = 0) -> tuple:
     """(point, low, high) of the probability of improvement P(X > Y): the chance that a run of X on a task
     scores above a run of Y on it (ties count half; the Mann-Whitney U statistic over runs), averaged over
-    the tasks. ``x`` and ``y`` are (runs x tasks) matrices of the same tasks; their numbers of runs may
-    differ. Each is resampled on its own, within each task (rliable's independent stratified bootstrap)."""
+    the tasks. ``x`` and ``y`` hold the same tasks, as (runs x tasks) matrices or each task's runs; their numbers
+    of runs may differ. Each is resampled on its own, within each task (rliable's independent stratified
+    bootstrap)."""
     from rliable import library, metrics
 
-    x, y = _matrix(x, "improvement, X"), _matrix(y, "improvement, Y")
-    if x.shape[1] != y.shape[1]:
-        raise ValueError(f"improvement: X has {x.shape[1]} tasks and Y {y.shape[1]}: need the same tasks")
+    (mx, xs), (my, ys) = _tasks(x, "improvement, X"), _tasks(y, "improvement, Y")
+    if len(xs) != len(ys):
+        raise ValueError(f"improvement: X has {len(xs)} tasks and Y {len(ys)}: need the same tasks")
+    if mx is None or my is None:
+        k = len(xs)
+        intervals = _interval(xs + ys, lambda *a: _improvement_by_task(_columns(a[:k]), _columns(a[k:])),
+                              level, resamples, seed)
+        point = np.mean([metrics.probability_of_improvement(a[:, None], b[:, None]) for a, b in zip(xs, ys)])
+        return float(point), float(intervals[0, 0]), float(intervals[1, 0])
     with _global_seed(seed):
-        _, intervals = library.get_interval_estimates({"p": [x, y]}, _improvement, reps=resamples,
+        _, intervals = library.get_interval_estimates({"p": [mx, my]}, _improvement, reps=resamples,
                                                       confidence_interval_size=level)
-    return float(metrics.probability_of_improvement(x, y)), float(intervals["p"][0, 0]), float(intervals["p"][1, 0])
+    return float(metrics.probability_of_improvement(mx, my)), float(intervals["p"][0, 0]), float(intervals["p"][1, 0])
 
 
 def _score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
@@ -146,15 +224,26 @@ def _score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
     return (scores.reshape(-1)[:, None] > taus[None, :]).mean(axis=0)
 
 
+def _score_distribution_by_task(tasks: list[np.ndarray], taus: np.ndarray) -> np.ndarray:
+    """``_score_distribution`` of tasks with other numbers of runs: per task, then averaged over the tasks."""
+    return np.mean([_score_distribution(t, taus) for t in tasks], axis=0)
+
+
 def performance_profile(scores, taus, level: float = LEVEL, resamples: int = AGGREGATE_RESAMPLES, seed: int = 0):
-    """(profile, low, high), arrays over ``taus``: the fraction of all runs (on all tasks) whose score is above
-    each tau, with stratified-bootstrap ``level`` intervals (rliable's performance profile of score
-    distributions)."""
+    """(profile, low, high), arrays over ``taus``: the fraction of all runs (on all tasks; a (runs x tasks) matrix
+    or each task's runs) whose score is above each tau, with stratified-bootstrap ``level`` intervals (rliable's
+    performance profile of score distributions). Tasks with other numbers of runs: the fraction per task,
+    averaged over the tasks."""
     from rliable import library
 
-    x = _matrix(scores, "performance profile")
+    x, tasks = _tasks(scores, "performance profile")
+    taus = np.asarray(taus, float)
+    if x is None:
+        intervals = _interval(tasks, lambda *a: _score_distribution_by_task(_columns(a), taus), level, resamples,
+                              seed)
+        return _score_distribution_by_task(tasks, taus), intervals[0], intervals[1]
     with _global_seed(seed):
         profiles, intervals = library.create_performance_profile(
-            {"x": x}, np.asarray(taus, float), custom_profile_func=_score_distribution, reps=resamples,
+            {"x": x}, taus, custom_profile_func=_score_distribution, reps=resamples,
             confidence_interval_size=level)
     return profiles["x"], intervals["x"][0], intervals["x"][1]

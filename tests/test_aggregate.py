@@ -183,6 +183,53 @@ def test_the_bootstrap_s_fast_statistics_are_rliable_s_own():
         assert stats._score_distribution(x, taus).tolist() == library.score_distributions(x, taus).tolist()
 
 
+def replicated(tasks):
+    """Tasks of other numbers of runs as one (runs x tasks) matrix in which every task weighs the same: each task's
+    runs repeated up to the least common multiple of the numbers of runs."""
+    n = math.lcm(*(len(t) for t in tasks))
+    return np.stack([np.repeat(t, n // len(t)) for t in tasks], axis=1)
+
+
+def hand_stratified_bootstrap(tasks, statistic, reps=10_000, seed=321):
+    """An own bootstrap: each task's runs resampled among themselves, as many as it has; percentile interval."""
+    rng = np.random.default_rng(seed)
+    values = [statistic(replicated([t[rng.integers(0, len(t), len(t))] for t in tasks])) for _ in range(reps)]
+    return np.quantile(values, [0.025, 0.975])
+
+
+def test_tasks_with_other_numbers_of_runs_weigh_alike_and_keep_all_their_runs():
+    """2, 3 and 4 runs: every run of a task weighs 1 / (3 x its runs); replicated to 12 runs each, the matrix's
+    36 scores are cut 9 off each end exactly, so its plain IQM is the weighted one."""
+    rng = np.random.default_rng(8)
+    tasks = [rng.normal(0.6, 0.3, n) for n in (2, 3, 4)]
+    a = stats.aggregate_ci(tasks, resamples=10_000)
+    assert a["IQM"][0] == pytest.approx(hand_iqm(replicated(tasks)), abs=1e-12)
+    assert a["optimality gap"][0] == pytest.approx(hand_gap(replicated(tasks)), abs=1e-12)
+    assert a["IQM"][0] != pytest.approx(hand_iqm(np.concatenate(tasks)[:, None]), abs=1e-3)  # not pooled alike
+    for name, statistic in (("IQM", hand_iqm), ("optimality gap", hand_gap)):
+        low, high = hand_stratified_bootstrap(tasks, statistic)
+        width = high - low
+        assert a[name][1] == pytest.approx(low, abs=0.05 * width), name
+        assert a[name][2] == pytest.approx(high, abs=0.05 * width), name
+    x = rng.normal(0.5, 0.3, (6, 3))  # as many runs on every task, given per task: rliable's own, the same numbers
+    assert stats.aggregate_ci(list(x.T)) == stats.aggregate_ci(x)
+
+
+def test_improvement_and_profile_of_tasks_with_other_numbers_of_runs_are_per_task_then_averaged():
+    rng = np.random.default_rng(4)
+    xs, ys = [rng.normal(0.6, 0.2, n) for n in (3, 7)], [rng.normal(0.5, 0.2, n) for n in (5, 2)]
+    ys[1][0] = xs[1][0]  # a tie counts half
+    by_task = [np.mean([(a > b) + 0.5 * (a == b) for a in x for b in y]) for x, y in zip(xs, ys)]
+    p, low, high = stats.improvement_ci(xs, ys, resamples=500)
+    assert p == pytest.approx(np.mean(by_task), abs=1e-12) and low <= p <= high
+    taus = np.array([0.0, 0.5, 0.7])
+    profile, low, high = stats.performance_profile(xs, taus, resamples=200)
+    assert profile.tolist() == pytest.approx([np.mean([np.mean(x > tau) for x in xs]) for tau in taus])
+    assert (low <= profile + 1e-12).all() and (profile <= high + 1e-12).all()
+    with pytest.raises(ValueError, match="X has 2 tasks and Y 1: need the same tasks"):
+        stats.improvement_ci(xs, ys[:1])
+
+
 # --- the page ---------------------------------------------------------------------------
 
 def config(folder, method, learner, values):
@@ -244,7 +291,8 @@ def test_the_aggregate_table_is_the_hand_computed_one(tmp_path):
 def test_a_task_without_a_random_mean_is_left_out_and_named(tmp_path):
     text = board(tmp_path, {"constant": (10.0, {"VF global": ("vf_global", [1.0, 2.0])}),
                             "binary": (8.0, {"VF global": ("vf_global", [4.0, 2.0, 3.0])})})
-    assert "| VF global | SNN rules | 2 x 2 |" in text  # the first 2 runs of each task
+    both = replicated([1 - np.array([4.0, 2.0, 3.0]) / 8, 1 - np.array([1.0, 2.0]) / 10])  # every run, tasks alike
+    assert f"| VF global | SNN rules | 2 x 2-3 | {hand_iqm(both):.2f} [" in text
     data = json.loads((tmp_path / "random.json").read_text())
     (tmp_path / "random.json").write_text(json.dumps({"tasks": data["tasks"][:1]}))  # constant's only
     text = leaderboard.write(tmp_path / "sweeps", tmp_path / "res", tmp_path / "out2" / "lb.md",
