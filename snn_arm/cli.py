@@ -12,6 +12,7 @@ import snn_arm
 snn_arm.single_thread_blas()  # before numpy loads: the subcommands import it lazily
 
 RANDOM_FILE = "renders/random_policy.json"  # the committed random-policy means (snn-arm random-policy)
+REPORT_DIR = "renders/report"  # the committed report's spec folders (summaries without run files)
 
 
 def positive(kind):
@@ -98,18 +99,28 @@ def _sweep(args) -> int:
     return 0
 
 
+def _reports(args):
+    """The report folder the board reads: --reports, else the committed one where there is one; None: none."""
+    if args.no_reports:
+        return None
+    if args.reports is not None:
+        return args.reports
+    return REPORT_DIR if pathlib.Path(REPORT_DIR).is_dir() else None
+
+
 def _leaderboard(args) -> int:
     from snn_arm import leaderboard
 
-    print(leaderboard.write(args.sweeps, args.results, args.out, run_folders=args.runs or (), random_file=args.random))
+    print(leaderboard.write(args.sweeps, args.results, args.out, run_folders=args.runs or (), random_file=args.random,
+                            reports_dir=_reports(args)))
     return 0
 
 
 def _random_policy(args) -> int:
     from snn_arm import aggregate, leaderboard
 
-    tasks = leaderboard.board_tasks(args.sweeps, args.results, args.runs or ())
-    given = leaderboard.arguments(args.sweeps, args.results, args.runs or ())
+    tasks = leaderboard.board_tasks(args.sweeps, args.results, args.runs or (), _reports(args))
+    given = leaderboard.arguments(args.sweeps, args.results, args.runs or (), _reports(args))
     command = f"snn-arm random-policy {given} --out {args.out}"
     aggregate.write_random(tasks, args.out, command)
     print(args.out)
@@ -204,6 +215,15 @@ def _add_learner_commands(sub) -> None:
     p.add_argument("--episodes", type=positive(int), default=30,
                    help="learning episodes before the checks of state and restore (default: %(default)s)")
     p.set_defaults(func=_check_learner)
+
+
+def _report_arguments(p) -> None:
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--reports", metavar="DIR",
+                       help="also the spec folders of this report (snn-arm reproduce --out DIR) that hold a summary "
+                            f"(results.json), read without their run files: each method a row (default: {REPORT_DIR}, "
+                            "the committed report, where there is one)")
+    group.add_argument("--no-reports", action="store_true", help="no report folders")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -303,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random", default=RANDOM_FILE, metavar="FILE",
                    help="the random policy's means (snn-arm random-policy), the normalised scores' 0 (default: "
                         "%(default)s)")
+    _report_arguments(p)
     p.set_defaults(func=_leaderboard)
 
     p = sub.add_parser("random-policy", help="measure the random policy's mean on every task of the leaderboard "
@@ -310,6 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sweeps", default="tasks/sweeps", help="folder of the sweep files (default: tasks/sweeps)")
     p.add_argument("--results", default="renders/sweeps", help="their results folders (default: renders/sweeps)")
     p.add_argument("--runs", nargs="+", metavar="DIR", help="also the tasks of these finished run folders")
+    _report_arguments(p)
     p.add_argument("--out", default=RANDOM_FILE, help="file to add the tasks it lacks to (default: %(default)s)")
     p.set_defaults(func=_random_policy)
 

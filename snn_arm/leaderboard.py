@@ -1,13 +1,16 @@
 """``snn-arm leaderboard``: per task, every method at its spec's setting and at its best setting
 from a sweep, with 95 % confidence intervals, made from the sweeps' summaries (``sweep.json``,
-see ``snn_arm.sweep``) alone - nothing is re-run. Run folders given with ``--runs`` (``snn-arm run``'s,
+see ``snn_arm.sweep``) alone - nothing is re-run. The report's spec folders (``--reports``, by default the
+committed ``renders/report``: ``report_folders``) and run folders given with ``--runs`` (``snn-arm run``'s,
 or an agent's recorded by ``snn_arm.gym.Recorder``) add a row per method at its one setting (role
-``spec``), beside the sweeps' rows of the same task and budget (``folder_summary``).
+``spec``), beside the sweeps' rows of the same task and budget (``folder_summary``), made from their
+summaries (``results.json``): a report folder's without its run files, which are not committed.
 
 Per row: the mean over runs of the sweep's metric (final distance or return over the last 5 % of
 episodes) with a bootstrap interval; the success rate - runs whose final greedy policy hits the
 target in every evaluation episode and whose sampled episodes hit at least ``HIT_CONSTANTLY`` of
-the time over the last 5 % - with Wilson's interval; the median episode of the first greedy hit;
+the time over the last 5 % - with Wilson's interval (from a summary alone, which lacks the final greedy
+hit rate: a greedy hit at some evaluation, ``SUMMARY_MARK``); the median episode of the first greedy hit;
 the hyperparameters; how many runs the row rests on.
 
 Rows of a sweep with ``[confirm]`` come from its confirmation stage: the best setting was chosen
@@ -23,6 +26,8 @@ task's target), aggregated per family (``plugins.family``) and per method with r
 
 from __future__ import annotations
 
+import fnmatch
+import math
 import pathlib
 import re
 import shlex
@@ -79,29 +84,69 @@ def progress(data: dict) -> str:
     return text + " finished"
 
 
-def folder_summary(folder) -> dict:
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+# What a run folder's summary (results.json, ``results.summarise``) holds per method and run, as the
+# leaderboard reads it: (key in results.json, key of the row's per-run lists, a value's check, what it must be,
+# required). Without an optional list the row shows "-" where it would be used.
+SUMMARY_LISTS = (
+    ("last5_{metric}_per_run", "{metric}", _number, "finite numbers", True),
+    ("last5_hit_rate_per_run", "hit_rate", lambda v: _number(v) and 0 <= v <= 1, "rates in [0, 1]", False),
+    ("first_greedy_hit_episode", "first_greedy_hit",
+     lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool) and v >= 0),
+     "episodes (integers >= 0) or null", False),
+)
+
+
+def _summary_per_run(path: pathlib.Path, stored, method, runs: int, metric: str) -> dict:
+    """A method's per-run lists of a results.json (``SUMMARY_LISTS``); ValueError naming the file and field."""
+    where = f"{path}: methods.{method.name}"
+    m = stored.get(method.name)
+    if not isinstance(m, dict):
+        raise ValueError(f"{where}: missing: the summary must hold every method of its spec, as snn-arm's summary "
+                         "(results.summarise) writes it")
+    per_run = {}
+    for key, name, ok, what, required in SUMMARY_LISTS:
+        key, name = key.format(metric=metric), name.format(metric=metric)
+        value = m.get(key)
+        if value is None and not required:
+            continue
+        if not (isinstance(value, list) and len(value) == runs and all(ok(v) for v in value)):
+            raise ValueError(f"{where}.{key}: must be a list of {runs} {what}, one per run, as snn-arm's summary "
+                             "(results.summarise) writes it")
+        per_run[name] = value
+    return per_run
+
+
+def folder_summary(folder, run_files: bool = True) -> dict:
     """A finished run folder (``snn-arm run``'s, or an agent's recorded by ``snn_arm.gym.Recorder``) as a
     sweep's summary in which each method is one configuration, its spec's setting: its rows are made
-    as a sweep's, from the numbers ``results.json`` holds (the same ones a sweep's summary copies)."""
+    as a sweep's, from the numbers ``results.json`` holds (the same ones a sweep's summary copies).
+    ``run_files``: also read the run files for each run's final greedy hit rate (``--runs``); without them (a
+    report folder, whose run files are not committed) a row's success is the summary's (``row``)."""
     out = pathlib.Path(folder)
     path = out / "results.json"
     if not path.exists():
         raise FileNotFoundError(f"--runs {out}: no results.json, so not a finished run folder (its runs are "
                                 f"unfinished or diverged: snn-arm plot {shlex.quote(str(out))} says which)")
-    spec = results.summary_spec(out)
-    stored = files.read_json(path, "results file").get("methods")
+    data = files.read_json(path, "results file")
+    try:
+        spec = results.summary_spec(out)
+    except ValueError as error:  # a spec's own check names the field, not always the file
+        raise ValueError(str(error) if str(path) in str(error) else f"{path}: spec: {error}") from None
+    stored = data.get("methods") if isinstance(data, dict) else None
+    if not isinstance(stored, dict):
+        raise ValueError(f"{path}: methods: must be a table of the spec's methods, as snn-arm's summary "
+                         "(results.summarise) writes it")
     metric = suite.score(spec.domain)
     configurations, methods = [], {}
     for method in spec.methods:
-        m = stored.get(method.name) if isinstance(stored, dict) else None
-        keys = (f"last5_{metric}_per_run", "last5_hit_rate_per_run", "first_greedy_hit_episode")
-        if not (isinstance(m, dict) and all(isinstance(m.get(k), list) and len(m[k]) == spec.runs for k in keys)):
-            raise ValueError(f"{path}: methods.{method.name} must hold {', '.join(keys)}, a value per run "
-                             f"({spec.runs}), as snn-arm's summary (results.summarise) writes them")
-        runs = results.load_runs(out, spec, method)  # checked against the spec; the final greedy hit rate
-        per_run = {metric: m[f"last5_{metric}_per_run"], "hit_rate": m["last5_hit_rate_per_run"],
-                   "final_greedy_hit_rate": [float(r["eval_hit_rate"][-1]) for r in runs],
-                   "first_greedy_hit": m["first_greedy_hit_episode"]}
+        per_run = _summary_per_run(path, stored, method, spec.runs, metric)
+        if run_files:  # checked against the spec; the final greedy hit rate
+            per_run["final_greedy_hit_rate"] = [float(r["eval_hit_rate"][-1])
+                                                for r in results.load_runs(out, spec, method)]
         configurations.append({"method": method.name, "learner": method.learner, "folder": method.slug,
                                "params": method.params,
                                "runs": spec.runs, "seed": spec.seed, "episodes": spec.episodes, "status": "done",
@@ -109,6 +154,28 @@ def folder_summary(folder) -> dict:
         methods[method.name] = {"spec": method.slug, "best": None}
     return {"sweep": {"name": str(out), "metric": metric, "spec": spec.to_dict()}, "status": "finished",
             "methods": methods, "configurations": configurations}
+
+
+def report_parts(folders) -> list[str]:
+    """The parts of the report (``snn-arm reproduce --part``) whose specs made these report folders."""
+    from snn_arm import report
+
+    parts = {**report.PARTS, **report.PAGES}
+    globs = {name: (part.SPEC_GLOB,) if isinstance(part.SPEC_GLOB, str) else part.SPEC_GLOB
+             for name, part in parts.items()}
+    return [name for name in parts
+            if any(fnmatch.fnmatchcase(f"{f.name}.toml", g) for f in folders for g in globs[name])]
+
+
+def report_folders(reports_dir) -> list[pathlib.Path]:
+    """The folders of ``reports_dir`` that hold a summary (``results.json``), in figure order: ``snn-arm
+    reproduce``'s spec folders, whose summaries are committed without their run files. A folder without one is
+    unfinished (``snn-arm plot`` says how far it got) and gives no rows."""
+    reports_dir = pathlib.Path(reports_dir)
+    if not reports_dir.is_dir():
+        raise FileNotFoundError(f"--reports {reports_dir}: no such folder (the report's folder, as `snn-arm reproduce "
+                                "--out` made it)")
+    return sorted((p.parent for p in reports_dir.glob("*/results.json")), key=lambda p: figure_order(p.name))
 
 
 # --- rows ----------------------------------------------------------------------------
@@ -154,12 +221,19 @@ def row(summary: dict, folder: str, role: str) -> dict:
         return {**entry, "diverged": len(c["diverged"])}
     per_run = c["per_run"]
     values = np.array(per_run[metric], float)
-    success = sum(greedy >= 1.0 and sampled >= HIT_CONSTANTLY
-                  for greedy, sampled in zip(per_run["final_greedy_hit_rate"], per_run["hit_rate"]))
-    return {**entry, "values": values, "mean_ci": stats.bootstrap_ci(values),
-            "success": success, "success_ci": stats.wilson_ci(success, len(values)),
-            "first_hit": median_first_hit(per_run["first_greedy_hit"]),
-            "hit_runs": sum(h is not None for h in per_run["first_greedy_hit"])}
+    entry = {**entry, "values": values, "mean_ci": stats.bootstrap_ci(values), "success": None, "first_hit": None,
+             "first_hits": per_run.get("first_greedy_hit")}
+    greedy = per_run.get("final_greedy_hit_rate")
+    if greedy is None and entry["first_hits"] is not None:  # a summary alone: a greedy hit at some evaluation
+        greedy = [0.0 if h is None else 1.0 for h in entry["first_hits"]]
+        entry["success_from"] = "summary"
+    if greedy is not None and "hit_rate" in per_run:
+        success = sum(g >= 1.0 and sampled >= HIT_CONSTANTLY for g, sampled in zip(greedy, per_run["hit_rate"]))
+        entry.update(success=success, success_ci=stats.wilson_ci(success, len(values)))
+    if entry["first_hits"] is not None:
+        entry.update(first_hit=median_first_hit(entry["first_hits"]),
+                     hit_runs=sum(h is not None for h in entry["first_hits"]))
+    return entry
 
 
 def rows(summary: dict) -> list[dict]:
@@ -188,6 +262,8 @@ def paired_difference(a: dict, b: dict):
 # --- the page ------------------------------------------------------------------------
 
 def _fmt_first_hit(r) -> str:
+    if r["first_hit"] is None:
+        return "-"
     if r["hit_runs"] == 0:
         return f"never (0/{r['runs']} runs)"
     if not np.isfinite(r["first_hit"]):
@@ -201,6 +277,14 @@ def _role_text(r) -> str:
     n, same_seeds = r["chosen_from"]
     where = "reported on the seeds it was chosen on: optimistic" if same_seeds else "confirmed on fresh seeds"
     return f"{r['role']} of {n} ({where})"
+
+
+def label(r: dict, section: list[dict], short: bool = False) -> str:
+    """A row's method, with its source when another source in the section has a method of that name
+    (``short``: a folder by its last two parts, as in a figure)."""
+    twice = any(s["method"] == r["method"] and s["sweep"] != r["sweep"] for s in section)
+    source = "/".join(pathlib.PurePath(r["sweep"]).parts[-2:]) if short else r["sweep"]
+    return f"{r['method']} ({source})" if twice else r["method"]
 
 
 def _ranking(section: list[dict], pick) -> list[dict]:
@@ -234,7 +318,8 @@ def _compare(a: dict, b: dict, what: str) -> str:
 def ranking_lines(section: list[dict]) -> list[str]:
     """Per tuned method, its best minus its spec setting; then, with two methods or more, does the
     ranking at the spec's settings survive tuning? Both orders, and for each pair of neighbours in
-    the tuned order the paired difference's interval."""
+    the tuned order the paired difference's interval. A section no sweep tunes (run and report folders'
+    rows): the order at the spec's settings and its neighbours' paired differences."""
     metric = section[0]["metric"].replace("_", " ")
     lines = []
     for r in section:
@@ -244,34 +329,51 @@ def ranking_lines(section: list[dict]) -> list[str]:
             if spec is not None:
                 lines.append(_compare(r, spec, f"{r['method']}, best minus spec setting"))
     spec_order, tuned_order = _ranking(section, _spec_pick), _ranking(section, _best_pick)
-    if len(tuned_order) < 2 or not any(r["role"] in ("best", "spec = best") for r in section):
+    if len(tuned_order) < 2:
         return lines
 
     def order(rs):
         return (" < " if METRICS[section[0]["metric"]] < 0 else " > ").join(
-            f"{r['method']} {r['mean_ci'][0]:.3f}" for r in rs)
+            f"{label(r, section)} {r['mean_ci'][0]:.3f}" for r in rs)
 
-    same = [r["method"] for r in spec_order] == [r["method"] for r in tuned_order]
-    lines += [f"- Ranking by mean {metric}, best first, at the spec's settings: {order(spec_order)}",
-              f"- ... with every tuned method at its best setting: {order(tuned_order)}",
+    def neighbours(rs, what):
+        return [_compare(a, b, f"{label(a, section)} minus {label(b, section)} ({what})") for a, b in zip(rs, rs[1:])]
+
+    lines.append(f"- Ranking by mean {metric}, best first, at the spec's settings: {order(spec_order)}")
+    if not any(r["role"] in ("best", "spec = best") for r in section):
+        return lines + neighbours(spec_order, "spec settings")
+    same = [(r["sweep"], r["method"]) for r in spec_order] == [(r["sweep"], r["method"]) for r in tuned_order]
+    lines += [f"- ... with every tuned method at its best setting: {order(tuned_order)}",
               f"- The order {'survives' if same else 'does not survive'} tuning."]
-    lines += [_compare(a, b, f"{a['method']} minus {b['method']} (tuned)")
-              for a, b in zip(tuned_order, tuned_order[1:])]
-    return lines
+    return lines + neighbours(tuned_order, "tuned")
+
+
+def _same_runs(a: dict, b: dict) -> bool:
+    """Two rows of one configuration on the same runs (two folders holding the same method, seed and runs)."""
+    keys = ("method", "learner", "params", "seed", "runs", "episodes", "status", "role")
+    return (all(a[k] == b[k] for k in keys) and a["status"] == "done" and np.array_equal(a["values"], b["values"])
+            and a["first_hits"] == b["first_hits"] and a["success"] == b["success"])
 
 
 def _sections(summaries) -> dict:
-    """Rows by (task, episodes): a method is ranked only against methods trained as long."""
+    """Rows by (task, episodes): a method is ranked only against methods trained as long. Sections in the order
+    they first come, those of one domain together."""
     sections: dict = {}
     for summary in summaries:
         for r in rows(summary):
-            sections.setdefault((r["task"], r["episodes"]), []).append(r)
-    return sections
+            section = sections.setdefault((r["task"], r["episodes"]), [])
+            same = next((s for s in section if _same_runs(s, r)), None)
+            if same is None:
+                section.append({**r, "also": []})
+            else:  # the same runs in another folder: one row, naming both
+                same["also"].append(r["sweep"])
+    domains = list(dict.fromkeys(key[0][0] for key in sections))  # in the order they first come
+    return dict(sorted(sections.items(), key=lambda kv: domains.index(kv[0][0][0])))
 
 
 def _task_title(section_key) -> str:
     key, episodes = section_key
-    return f"{aggregate.task_text(key)}, {episodes} episodes"
+    return cell(f"{aggregate.task_text(key)}, {episodes} episodes")
 
 
 def cell(text) -> str:
@@ -280,19 +382,29 @@ def cell(text) -> str:
     return re.sub(r"\s+", " ", text.replace("|", "\\|").replace("`", "\\`"))
 
 
+SUMMARY_MARK = "†"  # a success counted from a summary alone (``row``)
+
+
+def _fmt_success(r) -> str:
+    if r["success"] is None:
+        return "-"
+    mark = f" {SUMMARY_MARK}" if r.get("success_from") == "summary" else ""
+    return f"{r['success']}/{r['runs']} = {stats.fmt_ci(*r['success_ci'], percent=True)}{mark}"
+
+
 def table_lines(section: list[dict]) -> list[str]:
     metric = section[0]["metric"]
     lines = [f"| method | setting | hyperparameters | runs x episodes (seed) | {metric.replace('_', ' ')} [95 % CI] | "
-             "success [95 % CI] | median first greedy hit | sweep | family |", "|---|---|---|---|---|---|---|---|---|"]
+             "success [95 % CI] | median first greedy hit | source | family |", "|---|---|---|---|---|---|---|---|---|"]
     for r in section:
         head = (f"| {cell(r['method'])} | {_role_text(r)} | {cell(r['params'])} | {r['runs']} x {r['episodes']} "
                 f"({r['seed']}) |")
+        source = cell(", ".join([r["sweep"], *r.get("also", [])]))
         if r["status"] != "done":
-            lines.append(f"{head} diverged in {r['diverged']} of {r['runs']} runs | - | - | {cell(r['sweep'])} | "
+            lines.append(f"{head} diverged in {r['diverged']} of {r['runs']} runs | - | - | {source} | "
                          f"{r['family']} |")
             continue
-        lines.append(f"{head} {stats.fmt_ci(*r['mean_ci'])} | {r['success']}/{r['runs']} = "
-                     f"{stats.fmt_ci(*r['success_ci'], percent=True)} | {_fmt_first_hit(r)} | {cell(r['sweep'])} | "
+        lines.append(f"{head} {stats.fmt_ci(*r['mean_ci'])} | {_fmt_success(r)} | {_fmt_first_hit(r)} | {source} | "
                      f"{r['family']} |")
     return lines
 
@@ -306,7 +418,7 @@ def figure(sections: dict, path: pathlib.Path) -> pathlib.Path:
     import matplotlib.pyplot as plt
 
     n = len(sections)
-    fig, axes = plt.subplots(n, 1, figsize=(8, 0.6 + 0.55 * sum(len(s) for s in sections.values()) + 0.6 * n),
+    fig, axes = plt.subplots(n, 1, figsize=(11, 0.6 + 0.45 * sum(len(s) for s in sections.values()) + 0.7 * n),
                              squeeze=False, gridspec_kw={"height_ratios": [len(s) for s in sections.values()]})
     for ax, (task, section) in zip(axes[:, 0], sections.items()):
         done = [r for r in section if r["status"] == "done"]
@@ -316,10 +428,10 @@ def figure(sections: dict, path: pathlib.Path) -> pathlib.Path:
             filled = r["role"] != "spec"
             ax.errorbar(mean, y, xerr=[[mean - low], [high - mean]], fmt="o", capsize=3, color="C0" if filled else "C1",
                         markerfacecolor="C0" if filled else "white")
-            labels.append(f"{r['method']} ({r['role']})")
+            labels.append(f"{label(r, done, short=True)} ({r['role']})")
         ax.set_yticks(range(len(done)), labels)
         ax.invert_yaxis()
-        ax.set_title(_task_title(task), fontsize=10)
+        ax.set_title(f"{aggregate.task_text(task[0])}, {task[1]} episodes", fontsize=9)
         ax.set_xlabel(f"{section[0]['metric'].replace('_', ' ')} over the last 5 % (mean, 95 % CI)")
         ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
@@ -328,50 +440,59 @@ def figure(sections: dict, path: pathlib.Path) -> pathlib.Path:
     return path
 
 
-def inputs(sweeps_dir, results_dir, run_folders=()) -> tuple[list[dict], list[str], list[tuple[str, str]]]:
-    """The summaries the board is made of (the finished sweeps', then the run folders'), and the sweeps not run
-    yet and in progress (``load``); FileNotFoundError when there is nothing to show."""
+def inputs(sweeps_dir, results_dir, run_folders=(), reports_dir=None) -> dict:
+    """What the board is made of: {"sweeps": the finished sweeps' summaries, "folders": the run folders' and then
+    the report folders' (``report_folders``) as summaries, "missing" and "running": the sweeps not run yet and in
+    progress (``load``)}; FileNotFoundError when there is nothing to show."""
     folders = [folder_summary(folder) for folder in run_folders]  # every folder checked before any work
+    if reports_dir is not None:
+        folders += [folder_summary(folder, run_files=False) for folder in report_folders(reports_dir)]
     summaries, missing, running = load(sweeps_dir, results_dir, required=not folders)
     if not summaries and not folders:
         names = ", ".join(missing + [name for name, _ in running])
         raise FileNotFoundError(f"no finished sweep in {results_dir} for the sweeps of {sweeps_dir} ({names}); run "
                                 f"`snn-arm sweep {sweeps_dir}/<name>.toml --out {results_dir}/<name>` first")
-    return summaries + folders, missing, running
+    return {"sweeps": summaries, "folders": folders, "missing": missing, "running": running}
 
 
-def board_tasks(sweeps_dir, results_dir, run_folders=()) -> list[tuple[str, str, dict]]:
+def board_tasks(sweeps_dir, results_dir, run_folders=(), reports_dir=None) -> list[tuple[str, str, dict]]:
     """The tasks on the board ((domain, task, task_kwargs), each once): what ``snn-arm random-policy`` measures."""
     found: dict = {}
-    for s in inputs(sweeps_dir, results_dir, run_folders)[0]:
+    given = inputs(sweeps_dir, results_dir, run_folders, reports_dir)
+    for s in given["sweeps"] + given["folders"]:
         spec = s["sweep"]["spec"]
         found.setdefault(aggregate.task_key(spec["domain"], spec["task"], spec["task_kwargs"]),
                          (spec["domain"], spec["task"], spec["task_kwargs"]))
     return list(found.values())
 
 
-def arguments(sweeps_dir, results_dir, run_folders) -> str:
+def arguments(sweeps_dir, results_dir, run_folders, reports_dir=None) -> str:
     q = shlex.quote  # shell words, whatever the folders are called
     runs = "".join(f" {q(str(folder))}" for folder in run_folders)
-    return f"--sweeps {q(str(sweeps_dir))} --results {q(str(results_dir))}" + (f" --runs{runs}" if runs else "")
+    return (f"--sweeps {q(str(sweeps_dir))} --results {q(str(results_dir))}" + (f" --runs{runs}" if runs else "")
+            + ("" if reports_dir is None else f" --reports {q(str(reports_dir))}"))
 
 
-def write(sweeps_dir, results_dir, out, run_folders=(), random_file=None) -> pathlib.Path:
+def write(sweeps_dir, results_dir, out, run_folders=(), random_file=None, reports_dir=None) -> pathlib.Path:
     """Writes the leaderboard (markdown) to ``out`` and its figures beside it; returns ``out``. The methods
-    of ``run_folders`` (``folder_summary``) are rows beside the sweeps' of the same task. The aggregate across
-    tasks normalises by the random policy's means in ``random_file`` (``aggregate.write_random``; None: no
-    aggregate)."""
+    of ``run_folders`` (``folder_summary``) and of the report folders in ``reports_dir`` (``report_folders``;
+    None: none) are rows beside the sweeps' of the same task. The aggregate across tasks normalises by the
+    random policy's means in ``random_file`` (``aggregate.write_random``; None: no aggregate)."""
     out = pathlib.Path(out)
-    found, missing, running = inputs(sweeps_dir, results_dir, run_folders)
+    given = inputs(sweeps_dir, results_dir, run_folders, reports_dir)
+    summaries, missing, running = given["sweeps"], given["missing"], given["running"]
+    found = summaries + given["folders"]
     randoms = {} if random_file is None else aggregate.read_random(random_file)
-    summaries = found[:len(found) - len(run_folders)]
     sections = _sections(found)
     across = aggregate.summarise(sections, randoms)
     picture = figure(sections, out.with_suffix(FIGURE_SUFFIX))
     lines = ["# snn-arm leaderboard", "",
              "Every method per task (and training budget) at its spec's setting and at its best setting from a sweep "
-             f"(`{sweeps_dir}/*.toml`), made from the sweeps' summaries in `{results_dir}` by `snn-arm leaderboard`; "
-             "first, all tasks at once. Each method's family (`snn_arm.learners.plugins.family`): "
+             f"(`{sweeps_dir}/*.toml`), made from the sweeps' summaries in `{results_dir}`"
+             + ("" if reports_dir is None else f" and the report's spec folders' summaries in `{reports_dir}` (each "
+                "method at its spec's setting)")
+             + " by `snn-arm leaderboard`; first, all tasks at once. Each method's family "
+             "(`snn_arm.learners.plugins.family`): "
              + "; ".join(f"*{name}*: {', '.join(members)}" for name, members in plugins.FAMILIES.items())
              + f"; *{plugins.OTHER}*: any other learner.", ""]
     if across["tasks"]:
@@ -389,8 +510,13 @@ def write(sweeps_dir, results_dir, out, run_folders=(), random_file=None) -> pat
               "counts as later than any). *best of N (confirmed on fresh seeds)*: chosen among N configurations on "
               "the sweep's seeds, then run again with the confirmation seed beside the spec's setting, so that "
               "neither row is measured on the seeds it was chosen on. Each row says how many runs it rests on."
-              + (" Rows whose sweep column names a folder come from that run folder (`--runs`), at its one setting."
-                 if run_folders else ""), "",
+              + (" Rows whose source is a folder come from its summary (`results.json`), each method at its spec's "
+                 "setting: a run folder's (`--runs`) with its run files, a report folder's (`--reports`) without them. "
+                 f"{SUMMARY_MARK}: success counted from a summary alone, which does not hold the final greedy hit "
+                 "rate: the greedy policy hit in every evaluation episode at some evaluation (its first greedy hit), "
+                 "not necessarily at the last, so an upper bound on the success above. The same runs in two folders "
+                 "(one method, setting, seed, runs and numbers) are one row naming both."
+                 if given["folders"] else ""), "",
               f"![leaderboard]({picture.name})", ""]
     for task, section in sections.items():
         lines += [f"## {_task_title(task)}", ""] + table_lines(section) + [""] + ranking_lines(section) + [""]
@@ -403,7 +529,10 @@ def write(sweeps_dir, results_dir, out, run_folders=(), random_file=None) -> pat
     q = shlex.quote  # shell words, whatever the folders are called
     lines += [f"snn-arm sweep {q(f'{sweeps_dir}/{name}.toml')} --out {q(f'{results_dir}/{name}')}"
               for name in (s["sweep"]["name"] for s in summaries)]
-    given = arguments(sweeps_dir, results_dir, run_folders)
+    parts = [] if reports_dir is None else report_parts(report_folders(reports_dir))
+    if parts:
+        lines.append("snn-arm reproduce " + " ".join(f"--part {p}" for p in parts) + f" --out {q(str(reports_dir))}")
+    given = arguments(sweeps_dir, results_dir, run_folders, reports_dir)
     if random_file is not None:
         lines.append(f"snn-arm random-policy {given} --out {q(str(random_file))}")
     lines += [f"snn-arm leaderboard {given} --out {q(str(out))}"

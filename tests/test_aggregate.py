@@ -8,7 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from snn_arm import aggregate, leaderboard, stats, suite
+from snn_arm import aggregate, cli, leaderboard, stats, suite
 from snn_arm.learners import plugins
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -90,7 +90,8 @@ def test_the_random_policy_s_measured_mean_is_the_enumerated_one_on_a_small_arm(
 
 def test_the_committed_random_means_cover_the_committed_board_and_agree_with_the_enumeration():
     randoms = aggregate.read_random(COMMITTED)
-    on_board = leaderboard.board_tasks(ROOT / "tasks/sweeps", ROOT / "renders/sweeps")
+    on_board = leaderboard.board_tasks(ROOT / "tasks/sweeps", ROOT / "renders/sweeps",
+                                       reports_dir=ROOT / cli.REPORT_DIR)  # the sweeps' tasks and the report's
     assert {aggregate.task_key(*t) for t in on_board} <= set(randoms)
     mean, _ = reach_expectation(10, 10.0)
     for key, e in randoms.items():

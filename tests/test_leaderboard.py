@@ -1,13 +1,15 @@
-"""The leaderboard's statistics and verdicts, from sweep summaries written here by hand (the
+"""The leaderboard's statistics and verdicts, from sweep and report-folder summaries written here by hand (the
 summaries of a real sweep are checked in test_sweep_ray)."""
 
 import json
 import math
 import pathlib
 
+import numpy as np
 import pytest
 
 from snn_arm import cli, leaderboard
+from snn_arm import spec as spec_lib
 
 
 def config(folder, method, values, seed=1, hit_rate=None, greedy=None, first=None, status="done", params=None):
@@ -136,7 +138,7 @@ def test_the_committed_leaderboard_is_what_its_committed_summaries_give(tmp_path
     root = pathlib.Path(__file__).resolve().parents[1]
     monkeypatch.chdir(root)  # the page names the folders as given, relative to the repository
     out = leaderboard.write("tasks/sweeps", "renders/sweeps", tmp_path / "leaderboard.md",
-                            random_file=cli.RANDOM_FILE)
+                            random_file=cli.RANDOM_FILE, reports_dir=cli.REPORT_DIR)
     made = out.read_text().replace(str(out), "renders/leaderboard.md")
     assert made == (root / "renders" / "leaderboard.md").read_text(), \
         "rebuild it with `snn-arm leaderboard --out renders/leaderboard.md`"
@@ -167,3 +169,159 @@ def test_sweeps_of_one_task_at_other_budgets_are_ranked_apart(tmp_path):
     assert "## reach/constant, 100 episodes\n" in text and "## reach/constant, 200 episodes\n" in text
     assert "- A, best minus spec setting, run by run: -1.000" in text
     assert "Ranking" not in text  # one method per budget: nothing to rank A against
+
+
+# --- report folders: rows from their summaries (results.json) alone ---------------------------
+
+def report_folder(reports, name, methods, domain="reach", task="constant", runs=4, seed=0, **lists):
+    """A report's spec folder as snn-arm reproduce commits it: results.json (spec and per-run lists, written here
+    by hand), no run files. ``methods``: {name: (learner, {key: per-run list})}."""
+    data = dict(domain=domain, task=task, task_kwargs={}, runs=runs, episodes=100, seed=seed,
+                methods=[{"name": n, "learner": learner} for n, (learner, _) in methods.items()])
+    spec = spec_lib.parse_spec(data, name=name)
+    (reports / name).mkdir(parents=True)
+    summary = {"spec": spec.to_dict(), "methods": {n: dict(per_run) for n, (_, per_run) in methods.items()}}
+    (reports / name / "results.json").write_text(json.dumps(summary))
+    return reports / name / "results.json"
+
+
+def report_page(tmp_path, reports, out="lb.md"):
+    return leaderboard.write(tmp_path / "no-sweeps", tmp_path / "no-results", tmp_path / "out" / out,
+                             reports_dir=reports).read_text()
+
+
+def table_row(text, method, source):
+    return next(line for line in text.splitlines() if line.startswith(f"| {method} |") and f"| {source} |" in line)
+
+
+def test_a_report_folder_s_rows_are_the_numbers_its_summary_holds(tmp_path):
+    reports = tmp_path / "report"
+    distances, hits, first = [1.0, 2.0, 0.5, 4.0, 3.0], [0.95, 0.5, 0.92, 1.0, 0.3], [20, None, None, 60, 80]
+    report_folder(reports, "s", runs=5, methods={
+        "VF global": ("vf_global", {"last5_final_distance_per_run": distances, "last5_return_per_run": [-9.0] * 5,
+                                    "last5_hit_rate_per_run": hits, "first_greedy_hit_episode": first}),
+        "CMA-ES": ("cma_es", {"last5_final_distance_per_run": [3.0, 3.0, 5.0, 5.0, 4.0]}),  # no hit rates, no hits
+        "PPO": ("ppo", {"last5_final_distance_per_run": [6.0, 7.0, 8.0, 9.0, 10.0], "last5_hit_rate_per_run": [0.0] * 5,
+                        "first_greedy_hit_episode": [None] * 5})})
+    text = report_page(tmp_path, reports)
+    source = str(reports / "s")
+    vf = table_row(text, "VF global", source)
+    x = np.array(distances)  # the percentile bootstrap of the mean, 10,000 resamples drawn by a generator seeded 0
+    means = x[np.random.default_rng(0).integers(0, 5, (10_000, 5))].mean(axis=1)
+    low, high = np.quantile(means, [0.025, 0.975])
+    assert f"| 5 x 100 (0) | {x.mean():.3f} [{low:.3f}, {high:.3f}] |" in vf  # 2.100
+    # success from the summary: a greedy hit at some evaluation and sampled hits >= 90 %: runs 0 and 3 (run 2
+    # samples 92 % hits, but its greedy policy never hit)
+    w_low, w_high = wilson(2, 5)
+    assert f"| 2/5 = 40% [{w_low:.0%}, {w_high:.0%}] {leaderboard.SUMMARY_MARK} |" in vf
+    assert "| 80 (3/5 runs hit) |" in vf  # 20, 60, 80, never, never: the middle one is 80
+    assert vf.endswith("| SNN rules |") and "| spec |" in vf
+    cma = table_row(text, "CMA-ES", source)
+    assert "| 4.000 [" in cma and cma.endswith("| - | - | " + source + " | black box |")  # no field: "-"
+    ppo = table_row(text, "PPO", source)
+    assert "| 0/5 = 0% [" in ppo and "| never (0/5 runs) |" in ppo and ppo.endswith("| deep RL |")
+    # three methods on the same seeds, no sweep tuning them: ranked at the spec's settings, neighbours paired
+    assert "- Ranking by mean final distance, best first, at the spec's settings: VF global 2.100 < CMA-ES 4.000 < " \
+           "PPO 8.000\n" in text
+    assert "- VF global minus CMA-ES (spec settings), run by run: -1.900 [" in text
+    assert "snn-arm reproduce" not in text  # a folder of no part of the report: no command to remake it
+
+
+def test_a_dm_control_report_row_is_its_return(tmp_path):
+    reports = tmp_path / "report"
+    report_folder(reports, "c", {"A": ("actor_critic", {"last5_final_distance_per_run": [0.5, 0.5],
+                                                         "last5_return_per_run": [300.0, 500.0]})},
+                  domain="cartpole", task="balance", runs=2)
+    text = report_page(tmp_path, reports)
+    assert "return [95 % CI]" in text and "| 2 x 100 (0) | 400.000 [" in table_row(text, "A", str(reports / "c"))
+
+
+def test_a_report_row_sits_beside_the_sweeps_rows_of_its_task_and_the_same_runs_twice_are_one_row(tmp_path):
+    reports = tmp_path / "report"
+    lists = {"last5_final_distance_per_run": [1.0, 2.0, 3.0], "last5_hit_rate_per_run": [1.0, 1.0, 0.0],
+             "first_greedy_hit_episode": [10, 20, None]}
+    report_folder(reports, "fig5_a", {"A": ("vf_global", lists)}, runs=3)
+    report_folder(reports, "fig5_b", {"A": ("vf_global", lists)}, runs=3)  # the same runs again
+    report_folder(reports, "fig5_c", {"A": ("vf_global", {**lists, "last5_final_distance_per_run": [1, 2, 4]})},
+                  runs=3)
+    (reports / "unfinished").mkdir()  # a spec folder in progress: no summary yet, no rows
+    (reports / "unfinished" / "spec.json").write_text("{}")
+    sweep = summary("s", [config("confirm/a/spec", "A", [0.5, 1.0, 1.5])],
+                    {"A": {"tuned": False, "spec": "confirm/a/spec", "best": None}})
+    (tmp_path / "sweeps").mkdir()
+    (tmp_path / "sweeps" / "s.toml").write_text("")
+    (tmp_path / "res" / "s").mkdir(parents=True)
+    (tmp_path / "res" / "s" / "sweep.json").write_text(json.dumps(sweep))
+    text = leaderboard.write(tmp_path / "sweeps", tmp_path / "res", tmp_path / "lb.md", reports_dir=reports).read_text()
+    section = text.split("## reach/constant, 100 episodes\n")[1].split("Made by")[0]
+    assert section.count("\n| A |") == 3  # the sweep's, fig5_a's (= fig5_b's) and fig5_c's
+    assert f"| {reports / 'fig5_a'}, {reports / 'fig5_b'} | SNN rules |" in section
+    assert f"A ({reports / 'fig5_c'}) 2.333" in section and "A (s) 1.000" in section  # one name, two sources
+    assert "unfinished" not in text
+    assert f"snn-arm reproduce --part thesis --out {reports}\n" in text  # fig*: the thesis part's specs
+    assert f"--reports {reports}" in text
+
+
+@pytest.mark.parametrize("damage, words", [
+    (lambda d: "{not json", ["damaged JSON"]),
+    (lambda d: {**d, "methods": []}, ["methods: must be a table"]),
+    (lambda d: {**d, "methods": {}}, ["methods.A: missing"]),
+    (lambda d: {k: v for k, v in d.items() if k != "spec"}, ["not a results"]),
+    (lambda d: {**d, "methods": {"A": {"last5_final_distance_per_run": [1.0]}}},
+     ["methods.A.last5_final_distance_per_run: must be a list of 2 finite numbers"]),
+    (lambda d: {**d, "methods": {"A": {"last5_final_distance_per_run": [1.0, float("nan")]}}},
+     ["methods.A.last5_final_distance_per_run"]),
+    (lambda d: {**d, "methods": {"A": {"last5_final_distance_per_run": [1.0, True]}}},
+     ["methods.A.last5_final_distance_per_run"]),
+    (lambda d: {**d, "methods": {"A": {**d["methods"]["A"], "last5_hit_rate_per_run": [0.5, 2.0]}}},
+     ["methods.A.last5_hit_rate_per_run: must be a list of 2 rates in [0, 1]"]),
+    (lambda d: {**d, "methods": {"A": {**d["methods"]["A"], "first_greedy_hit_episode": [3, "soon"]}}},
+     ["methods.A.first_greedy_hit_episode: must be a list of 2 episodes"]),
+    (lambda d: {**d, "spec": {**d["spec"], "runs": 0}}, ["runs: must be >= 1, got 0"]),
+])
+def test_a_damaged_or_incomplete_report_summary_is_one_line_naming_the_file(tmp_path, capsys, damage, words):
+    reports = tmp_path / "report"
+    path = report_folder(reports, "s", {"A": ("vf_global", {"last5_final_distance_per_run": [1.0, 2.0],
+                                                            "last5_hit_rate_per_run": [0.0, 1.0],
+                                                            "first_greedy_hit_episode": [None, 4]})}, runs=2)
+    report_page(tmp_path, reports)  # as written: fine
+    damaged = damage(json.loads(path.read_text()))
+    path.write_text(damaged if isinstance(damaged, str) else json.dumps(damaged))
+    out = tmp_path / "lb.md"
+    assert cli.main(["leaderboard", "--sweeps", str(tmp_path / "none"), "--reports", str(reports),
+                     "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(path) in err and all(w in err for w in words), err
+    assert not out.exists()
+
+
+def test_the_reports_option_names_a_missing_folder_and_the_default_is_the_committed_report(tmp_path, capsys,
+                                                                                          monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["leaderboard", "--sweeps", "none", "--reports", "nowhere", "--out", "lb.md"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--reports nowhere: no such folder" in err
+    report_folder(tmp_path / cli.REPORT_DIR, "s", {"A": ("vf_global", {"last5_final_distance_per_run": [1.0]})},
+                  runs=1)
+    assert cli.main(["leaderboard", "--sweeps", "none", "--out", "lb.md"]) == 0  # the default: renders/report
+    assert "| A | spec |" in (tmp_path / "lb.md").read_text()
+    assert cli.main(["leaderboard", "--sweeps", "none", "--no-reports", "--out", "lb2.md"]) == 2  # nothing to show
+    assert "no sweep files in none" in capsys.readouterr().err
+
+
+def test_one_method_name_from_two_sources_is_two_methods_in_the_ranking(tmp_path):
+    """The sweep's A (spec 2.0, tuned 0.5) and a report folder's A (1.0): at the spec's settings the report's
+    is first, tuned the sweep's: the order does not survive tuning, though the names read the same."""
+    reports = tmp_path / "report"
+    report_folder(reports, "r", {"A": ("vf_global", {"last5_final_distance_per_run": [1.0, 1.0, 1.0]})}, runs=3)
+    sweep = summary("s", [config("confirm/a/spec", "A", [2.0, 2.0, 2.0]),
+                          config("confirm/a/alpha_0.1", "A", [0.5, 0.5, 0.5], params={"alpha": 0.1})],
+                    {"A": tuned("confirm/a/spec", "confirm/a/alpha_0.1")})
+    (tmp_path / "sweeps").mkdir()
+    (tmp_path / "sweeps" / "s.toml").write_text("")
+    (tmp_path / "res" / "s").mkdir(parents=True)
+    (tmp_path / "res" / "s" / "sweep.json").write_text(json.dumps(sweep))
+    text = leaderboard.write(tmp_path / "sweeps", tmp_path / "res", tmp_path / "lb.md", reports_dir=reports).read_text()
+    assert f"at the spec's settings: A ({reports / 'r'}) 1.000 < A (s) 2.000\n" in text
+    assert f"at its best setting: A (s) 0.500 < A ({reports / 'r'}) 1.000\n" in text
+    assert "- The order does not survive tuning.\n" in text
