@@ -37,6 +37,28 @@ def assert_same_arrays(a, b):
         assert np.array_equal(a[key], b[key]), key
 
 
+class InProcess:
+    """Ray's stand-in (``ray_tune.Cluster``) where what runs the jobs is not the property tested:
+    every unfinished job in this process, one after another, each the job of `snn-arm run` as on
+    Ray; no Ray to start, no Ray workers to import snn-arm."""
+
+    def __init__(self, address=None, workers=None):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        pass
+
+    def run(self, configurations, out, stop, clock, progress_bar, job_done):
+        for c in configurations:
+            for r in c.unfinished_runs(out):
+                runner.run_job(c.spec, 0, r, out / c.folder)
+            job_done(c.folder)
+        return "finished"
+
+
 def stop_after(checks):
     """A should_stop() that says stop at its ``checks``-th call."""
     calls = {"n": 0}

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 import pytest
-from runs import arrays, assert_same_arrays
+from runs import InProcess, arrays, assert_same_arrays
 
 from snn_arm import runner, sweep
 
@@ -177,27 +177,6 @@ def _finished(out):
     return {p: (p.stat().st_ino, p.stat().st_mtime_ns) for p in out.rglob("run_*.npz")}
 
 
-class _Here:
-    """Ray's stand-in for the sweep that is never interrupted: every job in this process, one after
-    another (each the job of `snn-arm run`, as on Ray)."""
-
-    def __init__(self, address, workers):
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        pass
-
-    def run(self, configurations, out, stop, clock, progress_bar, job_done):
-        for c in configurations:
-            for r in c.unfinished_runs(out):
-                runner.run_job(c.spec, 0, r, out / c.folder)
-            job_done(c.folder)
-        return "finished"
-
-
 def _without_wall_times(summary):
     """sweep.json but what a clock measured."""
     drop = ("wall_time", "cpu_time_of_runs")
@@ -242,7 +221,7 @@ def test_a_sweep_that_loses_a_node_says_resume_and_resumes_to_the_files_of_an_un
 
     proc = nodes.sweep(sweep_file, out, "--resume")  # on the head alone
     # Meanwhile (the resumed driver mostly waits for Ray) the sweep that never lost anything, here.
-    monkeypatch.setattr(ray_tune, "Cluster", _Here)
+    monkeypatch.setattr(ray_tune, "Cluster", InProcess)
     s = sweep.load_sweep(sweep_file)
     straight = tmp_path / "straight"
     sweep.run_sweep(s, straight, progress_bar=False)

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from runs import arrays, assert_same_arrays
+from runs import InProcess, arrays, assert_same_arrays
 
 from snn_arm import leaderboard, plots, results, runner, stats, sweep
 from snn_arm import spec as spec_lib
@@ -43,11 +43,13 @@ seed = 9
 runs = 2
 """
 TAIL = 15  # the last 5 % of 300 episodes
+KILL_SWEEP = SWEEP.replace("[confirm]\nseed = 9\nruns = 2\n", "")
+KILL_SPEC = SPEC.replace("episodes = 300", "episodes = 2000")
 
 
 def test_a_job_that_fails_is_named_in_one_line_and_the_others_finish(cluster, tmp_path, capsys):
     """A file where a configuration's run files should go: its jobs cannot write, the others do."""
-    sweep_file = _files(tmp_path / "files", sweep_text=SWEEP.replace("[confirm]\nseed = 9\nruns = 2\n", ""))
+    sweep_file = _files(tmp_path / "files", SPEC.replace("runs = 3", "runs = 2"), KILL_SWEEP)
     out = tmp_path / "out"
     c = sweep.load_sweep(sweep_file).configurations[2]
     runner.prepare(c.spec, out / c.folder, resume=False)
@@ -57,11 +59,11 @@ def test_a_job_that_fails_is_named_in_one_line_and_the_others_finish(cluster, tm
 
     assert cli.main(["sweep", str(sweep_file), "--out", str(out), "--resume"]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if "%|" not in line and line.strip()]
-    assert len(err) == 1 and err[0].startswith("snn-arm sweep: error: 3 of 12 jobs failed; the first, "
+    assert len(err) == 1 and err[0].startswith("snn-arm sweep: error: 2 of 8 jobs failed; the first, "
                                                "grid/vf_global/alpha_0.08 run "), err
     assert "FileExistsError" in err[0] and "Ray Tune's record: " in err[0], err
     for alpha in ("0.005", "0.02"):
-        assert len(list((out / f"grid/vf_global/alpha_{alpha}/runs/vf_global").glob("run_*.npz"))) == 3
+        assert len(list((out / f"grid/vf_global/alpha_{alpha}/runs/vf_global").glob("run_*.npz"))) == 2
     # sweep.json lists the finished configurations (what another machine would continue from).
     listed = {c["folder"] for c in json.loads((out / "sweep.json").read_text())["configurations"]}
     assert listed == {"grid/vf_global/alpha_0.005", "grid/vf_global/alpha_0.02", "grid/cma_es/spec"}
@@ -88,16 +90,12 @@ def _wait_for(condition, timeout=300):
         time.sleep(0.05)
 
 
-KILL_SWEEP = SWEEP.replace("[confirm]\nseed = 9\nruns = 2\n", "")
-KILL_SPEC = SPEC.replace("episodes = 300", "episodes = 3000").replace("runs = 3", "runs = 4")
-
-
 @pytest.mark.parametrize("how", ["SIGINT to the group", "SIGTERM"])
 def test_ctrl_c_or_kill_on_a_sweep_with_its_own_ray_checkpoints_the_jobs_and_says_how_to_resume(tmp_path, how):
     """The default: Ray started by the sweep on this machine's cores (first in this module, before the
     module's own Ray starts). Ctrl-C (SIGINT to the group) or `kill` (SIGTERM to the driver): the
     running jobs checkpoint at an episode boundary, one line says how to continue, exit code 130."""
-    sweep_file = _files(tmp_path / "files", KILL_SPEC.replace("episodes = 3000", "episodes = 20000"), KILL_SWEEP)
+    sweep_file = _files(tmp_path / "files", KILL_SPEC.replace("episodes = 2000", "episodes = 20000"), KILL_SWEEP)
     out = tmp_path / "out"
     cmd, proc = _start(sweep_file, out, None, "--workers", "2")
     _wait_for(lambda: len(list(out.rglob("*.ckpt"))) >= 2)
@@ -249,11 +247,15 @@ class _CopyingCluster:
         return "finished"
 
 
-def test_a_sweep_continues_on_another_machine_from_its_summary_alone(swept, tmp_path):
+def test_a_sweep_continues_on_another_machine_from_its_summary_alone(swept, tmp_path, monkeypatch):
     """sweep.json lists each configuration as its last job finishes; carried alone to another
     machine (the run folders stay behind), --resume there runs only the configurations it does not
-    list and ends with the summary of a sweep that never moved."""
+    list and ends with the summary of a sweep that never moved. What runs the jobs is not the point:
+    here they run in this process (the sweep they are compared with ran on Ray)."""
     tmp, s, summary = swept
+    from snn_arm.sweep import ray_tune
+
+    monkeypatch.setattr(ray_tune, "Cluster", InProcess)
     first, second = s.configurations[0], s.configurations[1]
     here = tmp_path / "here"
     sweep._check_folder(s, here, resume=False)
@@ -280,9 +282,11 @@ def test_a_sweep_continues_on_another_machine_from_its_summary_alone(swept, tmp_
     assert json.loads((there / "sweep.json").read_text())["status"] == "finished"
 
 
-def test_a_sweep_killed_twice_at_random_moments_resumes_to_the_files_of_an_uninterrupted_one(cluster, tmp_path):
+def test_a_sweep_killed_twice_at_random_moments_resumes_to_the_files_of_an_uninterrupted_one(cluster, tmp_path,
+                                                                                              monkeypatch):
     """SIGKILL (nothing can run at the kill) of the sweep's driver twice, each at a random moment
-    after some job finished, then --resume: no finished job lost or run again, the same arrays."""
+    after some job finished and a running one checkpointed, then --resume: no finished job lost or
+    run again, the same arrays."""
     moments = random.Random(12)
     sweep_file = _files(tmp_path / "files", KILL_SPEC, KILL_SWEEP)
     out = tmp_path / "out"
@@ -291,7 +295,8 @@ def test_a_sweep_killed_twice_at_random_moments_resumes_to_the_files_of_an_unint
         before = len(_finished(out)) if out.exists() else 0
         cmd, proc = _start(sweep_file, out, cluster, *(["--resume"] if kill else []))
         _wait_for(lambda before=before: out.exists() and len(_finished(out)) > before)
-        time.sleep(moments.uniform(0, 2.0))
+        time.sleep(moments.uniform(0, 1.0))
+        _wait_for(lambda: any(out.rglob("*.ckpt")))
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         time.sleep(2.0)  # Ray ends the dead driver's jobs
@@ -300,14 +305,19 @@ def test_a_sweep_killed_twice_at_random_moments_resumes_to_the_files_of_an_unint
         kept = now
         assert len(kept) < 12, "the sweep finished before the kill; the test needs longer jobs"
     cmd, proc = _start(sweep_file, out, cluster, "--resume")
+    # Meanwhile the sweep that was never interrupted, its jobs in this process (the same files as
+    # on Ray: test_a_configuration_s_folder_holds_the_run_files_of_snn_arm_run).
+    from snn_arm.sweep import ray_tune
+
+    monkeypatch.setattr(ray_tune, "Cluster", InProcess)
+    straight = tmp_path / "straight"
+    s = sweep.load_sweep(sweep_file)
+    sweep.run_sweep(s, straight, progress_bar=False)
     stdout, stderr = proc.communicate(timeout=600)
     assert proc.returncode == 0, stderr
     assert all(_finished(out)[p] == stamp for p, stamp in kept.items())
     statuses = [e["status"] for e in json.loads((out / "wall_time.json").read_text())["invocations"]]
     assert statuses == ["killed", "killed", "finished"]
-    straight = tmp_path / "straight"
-    s = sweep.load_sweep(sweep_file)
-    sweep.run_sweep(s, straight, progress_bar=False)
     for c in s.configurations:
         assert_same_arrays(arrays(out / c.folder, c.spec), arrays(straight / c.folder, c.spec))
     summary = json.loads((out / "sweep.json").read_text())
