@@ -180,15 +180,25 @@ def test_writes_through_a_symlink_out_of_the_folder_are_refused(tmp_path):
     assert not list(elsewhere.iterdir())
 
 
-def _spec_file(tmp_path, episodes=6000):
+def _spec_file(tmp_path):
     path = tmp_path / "slow.toml"
-    path.write_text(f'domain = "reach"\ntask = "binary"\nruns = 2\nepisodes = {episodes}\n[task_kwargs]\n'
+    path.write_text('domain = "reach"\ntask = "binary"\nruns = 2\nepisodes = 3000\n[task_kwargs]\n'
                     'n_links = 3\n[[methods]]\nlearner = "vf_global"\n[[methods]]\nlearner = "cma_es"\n')
     return path
 
 
-def _start(tmp_path, out, workers, episodes=6000):
-    cmd = [sys.executable, "-m", "snn_arm.cli", "run", str(_spec_file(tmp_path, episodes)), "--out", str(out),
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The run the interrupted ones are compared with: the same spec, never stopped (run once for
+    the module's tests, which only read it)."""
+    tmp = tmp_path_factory.mktemp("uninterrupted")
+    spec = spec_lib.load_spec(_spec_file(tmp))
+    runner.run_spec(spec, tmp / "out", workers=2, progress_bar=False)
+    return arrays(tmp / "out", spec)
+
+
+def _start(tmp_path, out, workers):
+    cmd = [sys.executable, "-m", "snn_arm.cli", "run", str(_spec_file(tmp_path)), "--out", str(out),
            "--workers", str(workers)]
     env = {**os.environ, "SNN_ARM_CHECKPOINT_SECONDS": "0.3"}  # checkpoints early, so the test can wait for them
     return cmd, subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
@@ -202,7 +212,7 @@ def _wait_for_checkpoints(out, n=1, timeout=120):
 
 
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGINT to the group"])
-def test_a_signal_stops_the_workers_in_one_line_and_resume_finishes_the_same(tmp_path, how):
+def test_a_signal_stops_the_workers_in_one_line_and_resume_finishes_the_same(tmp_path, how, uninterrupted):
     """`kill` or Ctrl-C during a 2-worker run: the workers checkpoint and stop, one line says how to
     resume, exit code 130; --resume then gives exactly the files of an uninterrupted run."""
     out = tmp_path / "out"
@@ -219,20 +229,27 @@ def test_a_signal_stops_the_workers_in_one_line_and_resume_finishes_the_same(tmp
     wall = json.loads((out / "wall_time.json").read_text())
     assert wall["invocations"][-1]["status"] == "interrupted" and wall["seconds"] > 0
     assert subprocess.run(cmd + ["--resume"], capture_output=True, timeout=600).returncode == 0
-    spec = spec_lib.load_spec(_spec_file(tmp_path))
-    runner.run_spec(spec, tmp_path / "straight", workers=2, progress_bar=False)
-    assert_same_arrays(arrays(tmp_path / "straight", spec), arrays(out, spec))
+    assert_same_arrays(uninterrupted, arrays(out, spec_lib.load_spec(_spec_file(tmp_path))))
 
 
-def test_a_killed_main_process_stops_its_workers_and_keeps_its_time(tmp_path):
+def test_a_killed_main_process_stops_its_workers_and_keeps_its_time(tmp_path, uninterrupted):
     out = tmp_path / "out"
-    # the wall clock is rewritten as often as the jobs checkpoint (every 0.3 s here): wait for 1 s of it
     cmd, proc = _start(tmp_path, out, workers=2)
     _wait_for_checkpoints(out, n=2)
-    deadline = time.time() + 60
-    while json.loads((out / "wall_time.json").read_text())["invocations"][-1]["seconds"] < 1:
-        assert time.time() < deadline and proc.poll() is None, "the wall clock was not updated while running"
-        time.sleep(0.1)
+
+    def recorded():
+        return json.loads((out / "wall_time.json").read_text())["invocations"][-1]["seconds"]
+
+    # the wall clock is rewritten as often as the jobs checkpoint (every 0.3 s here; the main loop
+    # looks every 0.5 s), not every 5 s: two successive rewrites while it runs lie well within 5 s;
+    # and 1 s of it is recorded before the kill
+    deadline, seen = time.time() + 60, [recorded()]
+    while len(seen) < 3 or seen[-1] < 1:
+        assert time.time() < deadline and proc.poll() is None, f"the wall clock was not updated while running: {seen}"
+        if (now := recorded()) != seen[-1]:
+            seen.append(now)
+        time.sleep(0.05)
+    assert seen[2] - seen[1] < 2.5, f"the wall clock was rewritten {seen[2] - seen[1]:.1f} s after its last write"
     workers = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -248,12 +265,10 @@ def test_a_killed_main_process_stops_its_workers_and_keeps_its_time(tmp_path):
     assert subprocess.run(cmd + ["--resume"], capture_output=True, timeout=600).returncode == 0
     wall = json.loads((out / "wall_time.json").read_text())
     assert [e["status"] for e in wall["invocations"]] == ["killed", "finished"]
-    spec = spec_lib.load_spec(_spec_file(tmp_path))
-    runner.run_spec(spec, tmp_path / "straight", workers=2, progress_bar=False)
-    assert_same_arrays(arrays(tmp_path / "straight", spec), arrays(out, spec))
+    assert_same_arrays(uninterrupted, arrays(out, spec_lib.load_spec(_spec_file(tmp_path))))
 
 
-def test_a_killed_worker_ends_the_invocation_in_one_line_and_resume_finishes(tmp_path):
+def test_a_killed_worker_ends_the_invocation_in_one_line_and_resume_finishes(tmp_path, uninterrupted):
     """A worker killed outright (the OOM killer, say) must not hang the run: the invocation ends
     with one line and exit 1, and --resume finishes with the same files."""
     out = tmp_path / "out"
@@ -267,9 +282,7 @@ def test_a_killed_worker_ends_the_invocation_in_one_line_and_resume_finishes(tmp
     lines = [line for line in err.splitlines() if line.strip() and "ep/s" not in line and "%|" not in line]
     assert len(lines) == 1 and lines[0].startswith("a worker process died") and "--resume" in lines[0], err
     assert subprocess.run(cmd + ["--resume"], capture_output=True, timeout=600).returncode == 0
-    spec = spec_lib.load_spec(_spec_file(tmp_path))
-    runner.run_spec(spec, tmp_path / "straight", workers=2, progress_bar=False)
-    assert_same_arrays(arrays(tmp_path / "straight", spec), arrays(out, spec))
+    assert_same_arrays(uninterrupted, arrays(out, spec_lib.load_spec(_spec_file(tmp_path))))
 
 
 def test_a_worker_whose_main_process_died_during_a_finished_job_exits(monkeypatch):
