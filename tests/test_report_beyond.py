@@ -75,7 +75,10 @@ def test_cma_fixed_neuron_verdict_follows_the_final_distances(monkeypatch, tmp_p
     assert (row["verdict"] == "**holds**") == holds and f"speed-up {-difference:+.3f}" in row["evidence"]
 
 
-def test_the_part_runs_from_its_specs(tmp_path):
+def test_the_part_runs_from_its_specs(tmp_path, monkeypatch):
+    # The learner cost timed over 200 decisions, not 3000: its verdict's rule is checked below
+    # (test_hidden_layer_cost_verdict_is_on_the_learners_cpu_time_per_decision), here that it runs.
+    monkeypatch.setattr(beyond_xor, "COST_DECISIONS", 200)
     path = report.reproduce(tmp_path, tasks_dir=ROOT / "tasks", parts=("beyond_xor",), runs=1,
                             episode_scale=0.0004, workers=1, progress_bar=False)
     text = path.read_text()
