@@ -178,7 +178,7 @@ def report_folder(reports, name, methods, domain="reach", task="constant", runs=
     by hand), no run files. ``methods``: {name: (learner, {key: per-run list})}."""
     data = dict(domain=domain, task=task, task_kwargs={}, runs=runs, episodes=100, seed=seed,
                 methods=[{"name": n, "learner": learner} for n, (learner, _) in methods.items()])
-    spec = spec_lib.parse_spec(data, name=name)
+    spec = spec_lib.parse_spec(data, name=name, stored=True)  # its learners (ppo) need not be installed
     (reports / name).mkdir(parents=True)
     summary = {"spec": spec.to_dict(), "methods": {n: dict(per_run) for n, (_, per_run) in methods.items()}}
     (reports / name / "results.json").write_text(json.dumps(summary))
