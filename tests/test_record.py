@@ -178,7 +178,7 @@ def test_a_tabular_agent_meets_the_runners_task_states_is_evaluated_after_learni
     (tmp_path / "res" / "tiny" / "sweep.json").write_text(json.dumps(sweep))
     board = tmp_path / "board.md"
     assert cli.main(["leaderboard", "--sweeps", str(tmp_path / "sweeps"), "--results", str(tmp_path / "res"),
-                     "--runs", str(out), "--out", str(board)]) == 0
+                     "--runs", str(out), "--no-reports", "--out", str(board)]) == 0  # only this sweep and run folder
     section = board.read_text().split(f"## reach/binary, {episodes} episodes")[1].split("Made by")[0]
     assert "| VF global | spec |" in section and f"| {out} |" in section and "## " not in section
     assert "VF global minus bandit (tuned), run by run" in section or "bandit minus VF global (tuned)" in section
