@@ -16,13 +16,14 @@ Output folder of ``snn-arm run``::
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import math
 import pathlib
 import platform
 
 import numpy as np
 
-from snn_arm import checkpoint, checks, files
+from snn_arm import checkpoint, checks, files, learners
 from snn_arm.spec import Method, Spec, make_env, make_learner, n_evals
 
 FIELDS = ("return", "final_distance", "hit", "steps", "wall_hit")
@@ -98,17 +99,31 @@ def expected_arrays(spec: Spec, method: Method | None = None) -> dict[str, tuple
                   seeds=(3,), wall_time=())
     if method.recorded:
         return shapes
-    weights = make_learner(method, make_env(spec, 0), 0).weights.shape
+    weights = weights_shape(spec, method)
     n_snap = len({n for n in SNAPSHOT_EPISODES if n <= spec.episodes} | {spec.episodes})
     shapes.update(snapshot_episodes=(n_snap,), snapshots=(n_snap, *weights), state_population_names=(None,),
                   state_population_starts=(None,), state_population_sizes=(None,), action_population_size=())
     return shapes
 
 
+_WEIGHTS_SHAPES: dict = {}
+
+
+def weights_shape(spec: Spec, method: Method) -> tuple:
+    """The shape of the method's weights on the spec's task, from a learner built on it once per
+    task, learner and params (building the task and the learner costs tens of milliseconds, and
+    every reading of a run file or checkpoint asks)."""
+    key = (spec.domain, spec.task, json.dumps(spec.task_kwargs, sort_keys=True, default=repr), method.learner,
+           learners.learner_class(method.learner), json.dumps(method.params, sort_keys=True, default=repr))
+    if key not in _WEIGHTS_SHAPES:
+        _WEIGHTS_SHAPES[key] = make_learner(method, make_env(spec, 0), 0).weights.shape
+    return _WEIGHTS_SHAPES[key]
+
+
 def max_file_bytes(spec: Spec, method: Method) -> int:
     """The most a run file or checkpoint of this spec and method holds, with room to spare: a file from
     someone else declaring more is refused before it is read (``checkpoint.load``)."""
-    weights = 0 if method.recorded else make_learner(method, make_env(spec, 0), 0).weights.size * 8
+    weights = 0 if method.recorded else 8 * math.prod(weights_shape(spec, method))
     # per episode: its log, a greedy evaluation, and a learner's record (CMA-ES: a sampler state, about
     # 0.5 kB, per generation of at least one episode)
     per_episode = BYTES_PER_EPISODE + 3 * 8 + 4096
@@ -184,13 +199,12 @@ def last5_episodes(spec: Spec) -> int:
 
 
 def versions() -> dict:
-    import cma
     import mujoco
 
     from snn_arm import __version__
     return {"snn_arm": __version__, "python": platform.python_version(), "numpy": np.__version__,
             "mujoco": mujoco.__version__, "dm_control": importlib.metadata.version("dm-control"),  # no __version__
-            "cma": cma.__version__}
+            "cma": importlib.metadata.version("cma")}  # not importing pycma, which costs seconds
 
 
 def summarise(spec: Spec, out) -> dict:
