@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 
-import cma
 import numpy as np
 
 from snn_arm import checkpoint, checks
@@ -89,6 +88,8 @@ class CMAES:
         self._load_candidate()
 
     def _start(self):
+        import cma  # here, not at the top: importing pycma costs seconds (scipy.stats, pyplot) and only CMA-ES needs it
+
         self.es = cma.CMAEvolutionStrategy(np.zeros(int(self._free.sum())), self._sigma0, self._opts)
         self._ask_states, self._told = [], []  # the replay record: sampler state before each ask, fitnesses told
         self._ask()
