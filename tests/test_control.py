@@ -164,7 +164,9 @@ def test_a_run_on_a_control_task_is_summarised_and_swept_by_its_return(tmp_path,
     from snn_arm import cli, sweep
 
     spec_file = tmp_path / "tiny.toml"
-    spec_file.write_text('domain = "cartpole"\ntask = "balance"\nruns = 2\nepisodes = 2\n[task_kwargs]\nrepeat = 8\n'
+    # One greedy episode per evaluation (not what is tested; each episode is 1000 physics steps).
+    spec_file.write_text('domain = "cartpole"\ntask = "balance"\nruns = 2\nepisodes = 2\neval_episodes = 1\n'
+                         '[task_kwargs]\nrepeat = 8\n'
                          '[[methods]]\nname = "AC"\nlearner = "actor_critic"\ngamma = 0.9\n')
     out = tmp_path / "tiny"
     assert cli.main(["run", str(spec_file), "--out", str(out), "--workers", "1"]) == 0

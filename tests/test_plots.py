@@ -131,7 +131,8 @@ def test_a_control_folder_s_curve_is_its_mean_return_and_does_not_share_an_axis_
         reach_dir, tmp_path, monkeypatch):
     from matplotlib.axes import Axes
 
-    spec = spec_lib.parse_spec({"domain": "cartpole", "task": "balance", "runs": 2, "episodes": 4,
+    # One greedy evaluation of one episode after each: not drawn, and each episode is 1000 physics steps.
+    spec = spec_lib.parse_spec({"domain": "cartpole", "task": "balance", "runs": 2, "episodes": 4, "eval_episodes": 1,
                                 "task_kwargs": {"repeat": 8},
                                 "methods": [{"name": "AC", "learner": "actor_critic", "gamma": 0.9}]}, name="tiny")
     runner.run_spec(spec, tmp_path / "tiny", workers=1, progress_bar=False)
