@@ -7,7 +7,12 @@ import re
 from snn_arm import cli
 
 
-def test_bench_prints_every_measurement(capsys, tmp_path):
+def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
+    from snn_arm import bench
+
+    # Rendering at a tiny size too: 200 frames and 3 episodes at 480 x 480 were most of the test's time.
+    render_rate = bench.render_rate
+    monkeypatch.setattr(bench, "render_rate", lambda: render_rate(size=(64, 64), frames=20))
     assert cli.main(["bench", "--decisions", "40", "--json", str(tmp_path / "bench.json")]) == 0
     out = capsys.readouterr().out
     settling = [float(e) for e in re.findall(r"worst joint error (\S+) rad", out)]
