@@ -19,3 +19,16 @@ def forward_kinematics(q, link_length=1.0):
 @pytest.fixture
 def fk():
     return forward_kinematics
+
+
+# The modules whose tests start processes (Ray, `snn-arm` killed and resumed) or reproduce reports,
+# longest first, run before the others. pytest-xdist's worksteal gives each worker a block of the
+# collection and lets an idle worker take the tail of another's queue: long tests at the front leave
+# short ones to even out the end (in alphabetical order the longest came last, and the run waited
+# for one of them with a core idle).
+LONG_FIRST = ("test_sweep_ray.py", "test_reliability.py", "test_report.py", "test_sweep_cluster.py")
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: k for k, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FIRST)))  # stable: each module's order kept
