@@ -296,7 +296,7 @@ def test_a_sweep_killed_twice_at_random_moments_resumes_to_the_files_of_an_unint
         cmd, proc = _start(sweep_file, out, cluster, *(["--resume"] if kill else []))
         _wait_for(lambda before=before: out.exists() and len(_finished(out)) > before)
         time.sleep(moments.uniform(0, 1.0))
-        _wait_for(lambda: any(out.rglob("*.ckpt")))
+        _wait_for(lambda proc=proc: any(out.rglob("*.ckpt")) or proc.poll() is not None)  # finished: said below
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         time.sleep(2.0)  # Ray ends the dead driver's jobs
