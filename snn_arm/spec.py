@@ -110,7 +110,8 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
     """Checks a spec (as loaded from TOML) field by field; overrides win over the file. ``stored``: a
     spec of a results folder, read as data: a learner whose optional dependencies are not installed
     (``learners.MissingDependency``, e.g. the deep-RL baselines without PyTorch) passes, so that its
-    results can be read, plotted and ranked; it cannot run."""
+    summaries can be read and ranked; it cannot run, nor its run files be read (their weights' shape
+    comes from the learner)."""
     if not (isinstance(name, str) and FILE_NAME.fullmatch(name)):
         raise SpecError(f"{name!r}: a spec's name (its file's name) must be letters, digits, '_', '.' or '-'")
     unknown = set(data) - _SPEC_KEYS

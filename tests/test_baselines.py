@@ -21,8 +21,8 @@ def test_without_the_extra_a_spec_naming_a_baseline_says_what_to_install(monkeyp
 
 
 def test_without_the_extra_a_stored_spec_naming_a_baseline_still_reads(monkeypatch):
-    """Results of the baselines (a committed summary, a folder someone sends) are data: read, plotted
-    and ranked without PyTorch; only running them needs the extra."""
+    """Summaries of the baselines (a committed results.json, a folder someone sends) are data: read and
+    ranked without PyTorch; running them, or reading their run files, needs the extra."""
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)
     data = spec_lib.Spec.from_dict({**tiny(methods=[]), "name": "t",
                                     "methods": [{"name": "PPO", "learner": "ppo", "params": {"n_steps": 8}}]})
