@@ -83,8 +83,8 @@ def test_a_baseline_learns_as_sb3s_own_learn_loop_does(name, domain, task, kwarg
     assert ours.keys() == theirs.keys()
     for key in ours:  # the same operations in the same order: equal up to float32 rounding at most
         np.testing.assert_allclose(ours[key].numpy(), theirs[key].numpy(), rtol=1e-5, atol=1e-7, err_msg=key)
-    assert any(not np.allclose(v.numpy(), learner.__class__.create(learner.network, params, seed).policy.state_dict()[k]
-                               .numpy()) for k, v in ours.items())  # it did learn
+    fresh = learner.__class__.create(learner.network, params, seed).policy.state_dict()
+    assert any(not np.allclose(v.numpy(), fresh[k].numpy()) for k, v in ours.items())  # it did learn
 
 
 @pytest.mark.parametrize("data, every", [

@@ -100,7 +100,7 @@ class OnPolicy:
 
         spaces = gymnasium.spaces
 
-        self.network, self.params, self._torch = network, dict(params), torch
+        self.network, self._torch = network, torch
         # One thread: runs are parallel as processes (workers), and threads would change the sums' order.
         torch.set_num_threads(1)
         seed = 0 if seed is None else int(seed)

@@ -27,6 +27,7 @@ PARTS = {"thesis": thesis, "beyond_xor": beyond_xor, "delayed": delayed}  # the 
 # Parts with a page of their own beside REPORT.md, written from the specs' summaries alone (so from the
 # committed folder, whose run files are not kept): the deep-RL baselines against the SNN specs (BASELINES.md).
 PAGES = {"baselines": baselines}
+ALL_PARTS = {**PARTS, **PAGES}  # what --part may name
 QUICK = {"runs": 3, "episode_scale": 0.25}  # a first look: minutes on 2 cores, not the thesis's settings
 
 
@@ -56,7 +57,7 @@ def scaled(spec: spec_lib.Spec, runs: int | None, episode_scale: float | None) -
 
 def find_specs(tasks_dir, part: str = "thesis") -> list[pathlib.Path]:
     """The spec files of a part, in the thesis's figure order."""
-    globs = {**PARTS, **PAGES}[part].SPEC_GLOB
+    globs = ALL_PARTS[part].SPEC_GLOB
     globs = (globs,) if isinstance(globs, str) else globs
     paths = sorted({p for glob in globs for p in pathlib.Path(tasks_dir).glob(glob)}, key=_figure_order)
     if not paths:
@@ -79,9 +80,9 @@ def reproduce(out, tasks_dir="tasks", parts=("thesis",), quick=False, runs=None,
     from snn_arm import plots
 
     out = pathlib.Path(out)
-    unknown = [p for p in parts if p not in PARTS and p not in PAGES]
+    unknown = [p for p in parts if p not in ALL_PARTS]
     if unknown or not parts:
-        raise ValueError(f"unknown report part {(unknown or [''])[0]!r}; valid parts: {', '.join([*PARTS, *PAGES])}")
+        raise ValueError(f"unknown report part {(unknown or [''])[0]!r}; valid parts: {', '.join(ALL_PARTS)}")
     if quick:
         runs = QUICK["runs"] if runs is None else runs
         episode_scale = QUICK["episode_scale"] if episode_scale is None else episode_scale
@@ -93,7 +94,7 @@ def reproduce(out, tasks_dir="tasks", parts=("thesis",), quick=False, runs=None,
             runner.run_spec(spec, out / spec.name, workers=workers, resume=resume, progress_bar=progress_bar)
         for spec in specs:
             plots.make_figures(out / spec.name)
-        {**PARTS, **PAGES}[part].figures(out, specs)
+        ALL_PARTS[part].figures(out, specs)
     written = [PAGES[part].write(out, tasks_dir) for part in parts if part in PAGES]
     if any(part in PARTS for part in parts):
         written.append(write_report(out, tasks_dir, reproduce_seconds=time.perf_counter() - started))

@@ -77,6 +77,11 @@ def metric(spec: spec_lib.Spec) -> tuple[str, int]:
     return "last5_final_distance_per_run", -1
 
 
+def _metric_name(key: str) -> str:
+    """A summary key's words: "last5_final_distance_per_run" -> "final distance"."""
+    return key.removeprefix("last5_").removesuffix("_per_run").replace("_", " ")
+
+
 def solved(spec: spec_lib.Spec, m: dict) -> bool:
     """Whether a method's summary meets the task's target (``RULES``)."""
     if suite.score(spec.domain) == "return":
@@ -136,7 +141,7 @@ def claims(out, specs) -> list[dict]:
             continue
         found = compare(spec, beside, ours, theirs)
         for fam, c in found.items():
-            key = metric(spec)[0].replace("last5_", "").replace("_per_run", "").replace("_", " ")
+            key = _metric_name(metric(spec)[0])
             rows.append({"claim": f"{spec.name}: deep RL against the {fam}", "verdict": f"**{c['verdict']}**",
                          "evidence": f"{c['deep']} minus {c['other']} ({name}), {key} over the last 5 %, better "
                                      f"when > 0, run by run over {c['runs']} runs: {stats.fmt_ci(*c['difference'])}",
@@ -161,7 +166,7 @@ def section(out, specs, rows) -> list[str]:
     lines = ["### Deep RL beside the spiking network", ""]
     for spec, name, beside, ours, theirs in _pairs(out, specs):
         key, _ = metric(spec)
-        label = key.replace("last5_", "").replace("_per_run", "").replace("_", " ")
+        label = _metric_name(key)
         lines += [f"**{spec.name}** — {spec.domain}/{spec.task}, {spec.runs} runs x {spec.episodes} episodes, beside "
                   f"`{name}`", "", f"| method | family | spec | {label}, last 5 % [95 % CI] | solved |",
                   "|---|---|---|---|---|"]
@@ -193,7 +198,7 @@ def figures(out, specs) -> None:
             ax.plot([values.mean()] * 2, [k - 0.3, k + 0.3], color="k", lw=1.5)
         ax.set_yticks(range(len(methods)), [f"{method} ({plugins.family(m['learner'])})" for method, m in methods])
         ax.invert_yaxis()
-        label = key.replace("last5_", "").replace("_per_run", "").replace("_", " ")
+        label = _metric_name(key)
         ax.set(xlabel=f"{label}, last 5 % of episodes ({'higher' if sign > 0 else 'lower'} is better)")
         ax.set_title(f"{spec.domain}/{spec.task}: one dot per run, bar: mean; beside {name}", fontsize=10)
         ax.grid(alpha=0.3, axis="x")
