@@ -138,6 +138,15 @@ def weighted_optimality_gap(tasks: list[np.ndarray]) -> float:
     return float(np.mean([np.mean(1.0 - np.minimum(t, 1.0)) for t in tasks]))
 
 
+def _iqm(scores: np.ndarray) -> float:
+    """rliable's ``metrics.aggregate_iqm`` (scipy's ``trim_mean(scores, 0.25, axis=None)``) in scipy's own numpy
+    operations, so the same bits: scipy's array-API dispatch around them costs 30x the arithmetic, and the
+    bootstrap calls this once per resample."""
+    a = np.ravel(scores)
+    low = int(0.25 * a.size)
+    return np.mean(np.partition(a, (low, a.size - low - 1))[low:a.size - low])
+
+
 def _columns(arrays) -> list[np.ndarray]:
     return [a[:, 0] for a in arrays]
 
@@ -172,7 +181,7 @@ def aggregate_ci(scores, level: float = LEVEL, resamples: int = AGGREGATE_RESAMP
                 for k, name in enumerate(AGGREGATES)}
 
     def func(s):
-        return np.array([metrics.aggregate_iqm(s), metrics.aggregate_optimality_gap(s)])
+        return np.array([_iqm(s), metrics.aggregate_optimality_gap(s)])
 
     with _global_seed(seed):
         points, intervals = library.get_interval_estimates({"x": x}, func, reps=resamples,

@@ -148,6 +148,17 @@ def test_iqm_and_optimality_gap_with_their_intervals_match_a_computation_of_thei
     assert stats.aggregate_ci(x, resamples=10_000) == a  # seeded: the same numbers again
 
 
+def test_the_bootstrap_s_iqm_is_rliable_s_to_the_bit():
+    """The bootstrap's own IQM (scipy's arithmetic without its dispatch) on sizes whose quartiles cut between
+    runs and on them: the very numbers of rliable's ``aggregate_iqm``."""
+    from rliable import metrics
+
+    rng = np.random.default_rng(3)
+    for shape in ((1, 1), (3, 1), (7, 3), (30, 1), (30, 8), (10, 13)):
+        x = rng.normal(0.5, 0.4, shape)
+        assert stats._iqm(x) == metrics.aggregate_iqm(x), shape
+
+
 def test_the_global_numpy_generator_is_left_as_it_was():
     np.random.seed(7)
     expected = np.random.random()
