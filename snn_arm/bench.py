@@ -369,6 +369,14 @@ def _cpu_with_children() -> float:
     return time.process_time() + children.ru_utime + children.ru_stime
 
 
+def _stop_fork_server() -> None:
+    """Each `snn-arm run` starts its own fork server (the workers' parent), as the run timed here does once
+    this one is stopped; stopped, the server and its workers' CPU time is counted as this process's children's."""
+    from multiprocessing import forkserver
+
+    forkserver._forkserver._stop()
+
+
 def workers_speedup(spec: Spec, repeats: int = WORKERS_REPEATS) -> dict:
     """Wall time of ``snn-arm run`` of ``spec`` with one worker against two (each its own process), and
     their CPU time: two workers whose wall time is about their CPU time had one core between them."""
@@ -378,7 +386,10 @@ def workers_speedup(spec: Spec, repeats: int = WORKERS_REPEATS) -> dict:
         folders = (pathlib.Path(tmp) / str(n) for n in itertools.count())
 
         def run(workers):
-            return lambda: runner.run_spec(spec, next(folders), workers=workers, progress_bar=False)
+            def once():
+                runner.run_spec(spec, next(folders), workers=workers, progress_bar=False)
+                _stop_fork_server()
+            return once
 
         (wall_1, cpu_1), (wall_2, cpu_2) = _timings(repeats, {1: run(1), 2: run(2)},
                                                     (time.perf_counter, _cpu_with_children)).values()

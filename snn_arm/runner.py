@@ -365,14 +365,21 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
 
 # --- workers -------------------------------------------------------------------------
 
-_worker_state = {}  # in a worker process: the shared counter and stop event, the main process's pid
+_worker_state = {}  # in a worker process: the shared counter and stop event, its parent's pid
 
 
-def _init_worker(counter, stop, parent):
+def _init_worker(counter, stop, main):
     # Ctrl-C reaches every process of the terminal's group: the main process handles it and
     # sets `stop`; a worker that died of it would lose its work and print a traceback. SIGTERM
     # keeps its default: it is how the pool ends idle workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # The parent is the fork server, which exits when the main process does: unless a worker keeps
+    # open the server's "alive" pipe, which each inherits, so it is closed.
+    from multiprocessing import forkserver
+
+    with contextlib.suppress(OSError, TypeError, AttributeError):
+        os.close(forkserver._forkserver._forkserver_alive_fd)
+    parent = os.getppid()
     _worker_state.update(counter=counter, stop=stop, parent=parent, busy=False, orphaned=False)
     # When the main process dies, however it dies, the kernel tells its workers (Linux): an idle
     # one exits, a busy one checkpoints its job first.
@@ -381,8 +388,16 @@ def _init_worker(counter, stop, parent):
         import ctypes
 
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGUSR1)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # died before the request was made
+    if os.getppid() != parent or not _alive(main):  # died before the request was made
         os._exit(0)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, PermissionError):  # gone, or its number taken by someone else's process
+        return False
+    return True
 
 
 def _orphaned(signum, frame):
@@ -574,14 +589,21 @@ class WorkerDied(RuntimeError):
     """A worker process died (killed, out of memory); finished runs and checkpoints are kept."""
 
 
+def _context():
+    """Workers forked from a fork server that has imported the runner once (a spawned worker spends a
+    second or more of CPU importing it), never from the main process: they start clean of its
+    MuJoCo/GL state. The server lives as long as the main process."""
+    multiprocessing.set_forkserver_preload([__name__])
+    return multiprocessing.get_context("forkserver")
+
+
 def _run_in_pool(spec, out, groups, batched, workers, bar, stop, clock) -> list[str]:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
     # Threaded eigendecompositions (CMA-ES) in every worker would fight over the cores.
     snn_arm.single_thread_blas()
-    # spawn, not fork: workers start clean of the parent's MuJoCo/GL state.
-    ctx = multiprocessing.get_context("spawn")
+    ctx = _context()
     counter, stop_event = ctx.Value("q", 0), ctx.Event()
     seen, outcomes = 0, []
     # An executor, not a Pool: a worker that dies breaks it loudly instead of hanging the run.

@@ -204,6 +204,22 @@ def _start(tmp_path, out, workers):
     return cmd, subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
 
 
+def _children(pid, pattern=None) -> list[str]:
+    return subprocess.run(["pgrep", *(["-f", pattern] if pattern else []), "-P", str(pid)], capture_output=True,
+                          text=True).stdout.split()
+
+
+def _descendants(pid) -> list[str]:
+    """Every process under ``pid``: the fork server, its workers, the resource tracker."""
+    found = _children(pid)
+    return found + [d for child in found for d in _descendants(child)]
+
+
+def _workers(pid) -> list[str]:
+    """The workers of a run: the children of its fork server."""
+    return [w for server in _children(pid, "forkserver") for w in _children(server)]
+
+
 def _wait_for_checkpoints(out, n=1, timeout=120):
     deadline = time.time() + timeout
     while len(list(out.rglob("*.ckpt"))) < n:
@@ -250,7 +266,7 @@ def test_a_killed_main_process_stops_its_workers_and_keeps_its_time(tmp_path, un
             seen.append(now)
         time.sleep(0.05)
     assert seen[2] - seen[1] < 2.5, f"the wall clock was rewritten {seen[2] - seen[1]:.1f} s after its last write"
-    workers = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    workers = _descendants(proc.pid)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     deadline = time.time() + 30
@@ -274,9 +290,7 @@ def test_a_killed_worker_ends_the_invocation_in_one_line_and_resume_finishes(tmp
     out = tmp_path / "out"
     cmd, proc = _start(tmp_path, out, workers=2)
     _wait_for_checkpoints(out, n=2)
-    children = subprocess.run(["pgrep", "-f", "-P", str(proc.pid), "spawn_main"], capture_output=True,
-                              text=True).stdout.split()
-    os.kill(int(children[0]), signal.SIGKILL)
+    os.kill(int(_workers(proc.pid)[0]), signal.SIGKILL)
     err = proc.communicate(timeout=120)[1]
     assert proc.returncode == 1
     lines = [line for line in err.splitlines() if line.strip() and "ep/s" not in line and "%|" not in line]
