@@ -391,6 +391,7 @@ def workers_speedup(spec: Spec, repeats: int = WORKERS_REPEATS) -> dict:
                 _stop_fork_server()
             return once
 
+        _stop_fork_server()  # one left by an earlier run would bring its workers' time into a timed one
         (wall_1, cpu_1), (wall_2, cpu_2) = _timings(repeats, {1: run(1), 2: run(2)},
                                                     (time.perf_counter, _cpu_with_children)).values()
     method = spec.methods[0]
