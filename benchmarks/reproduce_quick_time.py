@@ -31,7 +31,7 @@ def _git(*args) -> str:
 
 def _timed(tree: pathlib.Path, out: pathlib.Path) -> float:
     env = {**os.environ, "PYTHONPATH": str(tree), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    check = subprocess.run([sys.executable, "-c", "import snn_arm; print(snn_arm.__file__)"], env=env,
+    check = subprocess.run([sys.executable, "-c", "import snn_arm; print(snn_arm.__file__)"], env=env, cwd=tree,
                            capture_output=True, text=True, check=True).stdout.strip()
     if not check.startswith(str(tree)):
         raise RuntimeError(f"{tree}'s snn_arm is not the one imported ({check})")
