@@ -370,8 +370,9 @@ def _cpu_with_children() -> float:
 
 
 def _stop_fork_server() -> None:
-    """Each `snn-arm run` starts its own fork server (the workers' parent), as the run timed here does once
-    this one is stopped; stopped, the server and its workers' CPU time is counted as this process's children's."""
+    """Stops this process's fork server (the workers' parent), if one runs: the next timed run starts its own,
+    as each `snn-arm run` does, and the stopped server's and its workers' CPU time counts among this process's
+    children's."""
     from multiprocessing import forkserver
 
     forkserver._forkserver._stop()
