@@ -29,12 +29,17 @@ def _git(*args) -> str:
     return subprocess.run(["git", "-C", str(ROOT), *args], check=True, capture_output=True, text=True).stdout.strip()
 
 
-def _timed(tree: pathlib.Path, out: pathlib.Path) -> float:
+def _env(tree: pathlib.Path) -> dict:
+    """The environment that runs ``tree``'s code, checked to import ``tree``'s snn_arm."""
     env = {**os.environ, "PYTHONPATH": str(tree), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     check = subprocess.run([sys.executable, "-c", "import snn_arm; print(snn_arm.__file__)"], env=env, cwd=tree,
                            capture_output=True, text=True, check=True).stdout.strip()
     if not check.startswith(str(tree)):
         raise RuntimeError(f"{tree}'s snn_arm is not the one imported ({check})")
+    return env
+
+
+def _timed(tree: pathlib.Path, env: dict, out: pathlib.Path) -> float:
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "snn_arm.cli", "reproduce", "--quick", "--out", str(out)], env=env,
                    cwd=tree, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -51,14 +56,15 @@ def main(argv=None) -> int:
     load = list(os.getloadavg())
     seconds = {name: [] for name in commits}
     with tempfile.TemporaryDirectory() as tmp:
-        trees = {}
-        for name, commit in commits.items():
-            trees[name] = pathlib.Path(tmp) / name
-            _git("worktree", "add", "--detach", str(trees[name]), commit)
+        trees, envs = {}, {}
         try:
+            for name, commit in commits.items():
+                _git("worktree", "add", "--detach", str(pathlib.Path(tmp) / name), commit)
+                trees[name] = pathlib.Path(tmp) / name
+                envs[name] = _env(trees[name])
             for round_ in range(args.repeats):
                 for name in commits:
-                    s = _timed(trees[name], pathlib.Path(tmp) / f"out-{name}-{round_}")
+                    s = _timed(trees[name], envs[name], pathlib.Path(tmp) / f"out-{name}-{round_}")
                     seconds[name].append(s)
                     print(f"{name} ({commits[name]}): {s:.1f} s", flush=True)
         finally:
