@@ -9,6 +9,7 @@ from snn_arm import learners, runner
 from snn_arm import network as net
 from snn_arm import spec as spec_lib
 from snn_arm.learners import hebbian, traces
+from snn_arm.suite import control
 
 
 def _network(n_states, n_populations):
@@ -226,13 +227,23 @@ def test_thesis_specs_keep_their_resolved_params():
 
 
 def test_interrupted_delayed_runs_resume_to_the_same_files(tmp_path, monkeypatch):
-    # dm_control's cart-pole (its initial states are the task's randomness), a decision every 50 steps.
+    # dm_control's cart-pole (its initial states are the task's randomness), a decision every 50 steps, in
+    # episodes of 2 s instead of 10 (4 decisions, each episode cut off by its time limit as the 10-s ones
+    # are): dm_control's own Python at each of 1000 control steps was most of the test's time.
+    dm_factory = control._dm_factory
+
+    def short_episodes(domain, task):
+        factory = dm_factory(domain, task)
+        return lambda time_limit=2.0, random=None: factory(time_limit=time_limit, random=random)
+
+    monkeypatch.setattr(control, "_dm_factory", short_episodes)
     spec = spec_lib.parse_spec({"domain": "cartpole", "task": "balance", "runs": 1, "episodes": 6, "eval_every": 3,
-                                "eval_episodes": 1, "task_kwargs": {"repeat": 50}, "methods": [
+                                "eval_episodes": 1, "methods": [
                                     {"name": "VF global, traces", "learner": "vf_global", "gamma": 0.9,
                                      "lambda": 0.8},
                                     {"name": "Actor-critic", "learner": "actor_critic"},
-                                    {"name": "REINFORCE MC", "learner": "reinforce_mc"}]}, name="tiny")
+                                    {"name": "REINFORCE MC", "learner": "reinforce_mc"}],
+                                "task_kwargs": {"repeat": 50}}, name="tiny")
 
     def arrays(out):
         files = sorted(out.glob("runs/*/*.npz"))

@@ -81,7 +81,8 @@ def test_a_random_agent_is_recorded_as_its_loop_saw_it_and_read_by_plot_and_the_
     assert (out / "figures" / "learning_curves.png").exists()
     assert "random bits: recorded from an external agent, which has no weights" in capsys.readouterr().err
     board = tmp_path / "board.md"
-    assert cli.main(["leaderboard", "--sweeps", str(tmp_path / "none"), "--runs", str(out), "--out", str(board)]) == 0
+    assert cli.main(["leaderboard", "--sweeps", str(tmp_path / "none"), "--runs", str(out), "--no-reports",
+                     "--out", str(board)]) == 0  # this folder alone, not the committed report's beside it
     last = np.mean([episodes[-1]["distance"] for episodes in seen])  # the last 5 % of 4 episodes: the last one
     assert re.search(rf"\| random bits \| spec \| kind uniform \| 2 x 4 \(0\) \| {last:.3f} \[", board.read_text())
 
