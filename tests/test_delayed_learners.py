@@ -238,12 +238,11 @@ def test_interrupted_delayed_runs_resume_to_the_same_files(tmp_path, monkeypatch
 
     monkeypatch.setattr(control, "_dm_factory", short_episodes)
     spec = spec_lib.parse_spec({"domain": "cartpole", "task": "balance", "runs": 1, "episodes": 6, "eval_every": 3,
-                                "eval_episodes": 1, "methods": [
+                                "eval_episodes": 1, "task_kwargs": {"repeat": 50}, "methods": [
                                     {"name": "VF global, traces", "learner": "vf_global", "gamma": 0.9,
                                      "lambda": 0.8},
                                     {"name": "Actor-critic", "learner": "actor_critic"},
-                                    {"name": "REINFORCE MC", "learner": "reinforce_mc"}],
-                                "task_kwargs": {"repeat": 50}}, name="tiny")
+                                    {"name": "REINFORCE MC", "learner": "reinforce_mc"}]}, name="tiny")
 
     def arrays(out):
         files = sorted(out.glob("runs/*/*.npz"))
