@@ -27,7 +27,7 @@ LIST_TEST = "tests/test_bench.py::test_every_planted_bug_of_the_mutation_benchma
 # (name, file, original text, planted bug)
 MUTANTS = [
     ("softmax without the max shift", "snn_arm/network.py",
-     "z = u - u.max(axis=1, keepdims=True)", "z = u.copy()"),
+     "z = u - u.max(axis=-1, keepdims=True)", "z = u.copy()"),
     ("ties always to the first neuron", "snn_arm/network.py",
      "return np.where(top, rng.random(u.shape), -1.0).argmax(axis=1)", "return u.argmax(axis=1)"),
     ("epsilon-greedy never explores", "snn_arm/network.py",
@@ -51,8 +51,8 @@ MUTANTS = [
     ("XOR target by OR", "snn_arm/suite/reach.py",
      '"complex_xor": lambda bits: int(bits[0] ^ bits[1]),', '"complex_xor": lambda bits: int(bits[0] | bits[1]),'),
     ("reach target sides swapped", "snn_arm/suite/reach.py",
-     "return np.array([self._reach if self._label(state) == 0 else -self._reach, 0.0])",
-     "return np.array([-self._reach if self._label(state) == 0 else self._reach, 0.0])"),
+     "return np.array([[self._reach, 0.0], [-self._reach, 0.0]])",
+     "return np.array([[-self._reach, 0.0], [self._reach, 0.0]])"),
     ("navigate step twice as big", "snn_arm/suite/navigate.py", "DELTA_Q = np.pi / 50", "DELTA_Q = np.pi / 25"),
     ("navigate wall reward -1", "snn_arm/suite/navigate.py", "WALL_REWARD = -10.0", "WALL_REWARD = -1.0"),
     ("navigate reward sign", "snn_arm/suite/navigate.py",

@@ -115,23 +115,28 @@ class Arms:
         if not len(arms):
             return
         self._control[arms] = ctrl[:, None]
-        chunks = [c for c in np.array_split(arms, self.threads) if len(c)]
-        futures = [self._pool.submit(self._advance, k, chunk) for k, chunk in enumerate(chunks[1:], 1)]
-        try:
-            self._advance(0, chunks[0])
-        finally:  # every worker done before anything reads the arrays, or raises
-            for future in futures:
-                future.result()
-        n = self.n_sub_steps
-        sensors, probe, states = self._sensors[arms], self._probe[arms, 0], self._states[arms]
-        if self._wall is None:
-            touched = np.zeros(len(arms), bool)
-            last = np.full(len(arms), n)
+        if self._pool is None:
+            self._advance(0, arms)
         else:
-            # Contacts of states 1..n (state 0 was the last one checked before this step).
-            contact = np.concatenate([sensors[:, 1:, self._wall], probe[:, None, self._wall]], axis=1) > 0
-            touched = contact.any(axis=1)
-            last = np.where(touched, contact.argmax(axis=1) + 1, n)
+            chunks = [c for c in np.array_split(arms, self.threads) if len(c)]
+            futures = [self._pool.submit(self._advance, k, chunk) for k, chunk in enumerate(chunks[1:], 1)]
+            try:
+                self._advance(0, chunks[0])
+            finally:  # every worker done before anything reads the arrays, or raises
+                for future in futures:
+                    future.result()
+        n, probe = self.n_sub_steps, self._probe[arms, 0]
+        if self._wall is None:  # every arm took its n steps
+            final = self._states[arms, -1]
+            self.state[arms] = final
+            self.end_effector[arms] = probe[:, self._ee:self._ee + 2]
+            self.joint_angles[arms] = final[:, self._qpos]
+            return
+        sensors, states = self._sensors[arms], self._states[arms]
+        # Contacts of states 1..n (state 0 was the last one checked before this step).
+        contact = np.concatenate([sensors[:, 1:, self._wall], probe[:, None, self._wall]], axis=1) > 0
+        touched = contact.any(axis=1)
+        last = np.where(touched, contact.argmax(axis=1) + 1, n)
         rows = np.arange(len(arms))
         ee = np.where((last < n)[:, None], sensors[rows, np.minimum(last, n - 1), self._ee:self._ee + 2],
                       probe[:, self._ee:self._ee + 2])
@@ -192,13 +197,17 @@ class _Reach:
         self._hit_radius = reach.HIT_RADIUS * link_length
 
     def reset(self, arms, randoms, home_end_effector) -> None:
-        for i in arms:  # each arm's own RandomState, drawn as Reach.initialize_episode draws
+        task, labels = self._task, np.empty(len(arms), np.intp)
+        for k, i in enumerate(arms):  # each arm's own RandomState, drawn as Reach.initialize_episode draws
             if self._n_states is None:
                 self.state[i] = randoms[i].randint(2, size=self.state.shape[1]).astype(np.int8)
             else:
                 self.state[i] = randoms[i].randint(self._n_states)
-            self.target[i] = self._task.target_of(self.state[i])
-            self.distance[i] = np.linalg.norm(home_end_effector - self.target[i])
+            labels[k] = task.label(self.state[i])
+        targets = task.targets
+        self.target[arms] = targets[labels]
+        # the same call as Reach's, once per target
+        self.distance[arms] = np.array([np.linalg.norm(home_end_effector - target) for target in targets])[labels]
 
     def controls(self, arms, bits) -> np.ndarray:
         return reach.joint_targets(bits.reshape(-1, 2)).reshape(len(arms), -1)

@@ -23,10 +23,9 @@ import time
 import mujoco
 import numpy as np
 
-from snn_arm import files, suite
+from snn_arm import batch, files, suite
 from snn_arm import model as model_lib
 from snn_arm import spec as spec_lib
-from snn_arm.batch import available_cores
 from snn_arm.spec import Spec, make_env
 from snn_arm.suite import reach
 
@@ -227,7 +226,7 @@ def vector_throughput(domain: str, task: str, n_envs: int = 16, decisions: int =
     rates = {k: taken[k] * n_sub / seconds[k] for k in seconds}
     batched.close(), sync.close()
     return {"task": f"{domain}/{task}", "n_envs": n_envs, "threads": batched.unwrapped.batch.arms.threads,
-            "cores": available_cores(), **{f"{k}_physics_steps_per_s": v for k, v in rates.items()},
+            "cores": batch.available_cores(), **{f"{k}_physics_steps_per_s": v for k, v in rates.items()},
             "batched_over_single": rates["batched"] / rates["single"],
             "sync_over_direct": rates["sync"] / rates["direct"]}
 
@@ -268,21 +267,23 @@ def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: 
 
 # --- a whole `snn-arm run` against its physics -----------------------------------------
 
-# The whole-run rows: (spec file in tasks/, method, episodes): one run of a committed spec's method, with its
-# task, hyperparameters and greedy evaluations as often as in the spec's own runs; about 1-2 s each.
-RUNS = (("fig5_2_constant.toml", "VF global", 2000), ("fig5_2_constant.toml", "VF local", 2000),
-        ("fig5_2_constant.toml", "REINFORCE", 2000), ("fig5_2_constant.toml", "CMA-ES", 2000),
-        ("fig5_12_navigate.toml", "VF global", 30), ("beyond_navigate_sparse.toml", "VF global, traces", 30),
-        ("beyond_navigate_sparse.toml", "Actor-critic", 30),
-        ("beyond_navigate_sparse.toml", "REINFORCE, Monte Carlo returns", 30),
-        ("beyond_cartpole.toml", "VF global (gamma 0)", 2), ("beyond_cartpole.toml", "VF global, traces", 2),
-        ("beyond_cartpole.toml", "Actor-critic", 2), ("beyond_cartpole.toml", "REINFORCE, Monte Carlo returns", 2))
+# The whole-run rows: (spec file in tasks/, method, episodes, runs): runs of a committed spec's method, with its
+# task, hyperparameters and greedy evaluations as often as in the spec's own runs; 10 runs where they step in
+# lockstep (runner.run_lockstep, as a spec's runs do), one otherwise; about 1-10 s each.
+RUNS = (("fig5_2_constant.toml", "VF global", 2000, 10), ("fig5_2_constant.toml", "VF local", 2000, 10),
+        ("fig5_2_constant.toml", "REINFORCE", 2000, 10), ("fig5_2_constant.toml", "CMA-ES", 2000, 1),
+        ("fig5_12_navigate.toml", "VF global", 30, 10), ("beyond_navigate_sparse.toml", "VF global, traces", 30, 1),
+        ("beyond_navigate_sparse.toml", "Actor-critic", 30, 1),
+        ("beyond_navigate_sparse.toml", "REINFORCE, Monte Carlo returns", 30, 1),
+        ("beyond_cartpole.toml", "VF global (gamma 0)", 2, 1), ("beyond_cartpole.toml", "VF global, traces", 2, 1),
+        ("beyond_cartpole.toml", "Actor-critic", 2, 1),
+        ("beyond_cartpole.toml", "REINFORCE, Monte Carlo returns", 2, 1))
 # The deep-RL baselines, plug-ins of the optional extra .[baselines]: measured when it is installed.
-DEEP_RUNS = (("baselines_reach_constant.toml", "PPO", 300), ("baselines_reach_constant.toml", "A2C", 300))
+DEEP_RUNS = (("baselines_reach_constant.toml", "PPO", 300, 1), ("baselines_reach_constant.toml", "A2C", 300, 1))
 # workers 2 against workers 1: WORKERS_RUNS runs of each of these, long enough that starting the two worker
-# processes (each imports snn-arm) does not swamp them.
-WORKERS = (("fig5_2_constant.toml", "VF global", 4000),)
-WORKERS_RUNS = 4
+# processes (each imports snn-arm) does not swamp them, and two lockstep shares (runner.LOCKSTEP_MIN_RUNS each).
+WORKERS = (("fig5_2_constant.toml", "VF global", 2000),)
+WORKERS_RUNS = 8
 WORKERS_REPEATS = 2  # each worker count's wall time is the best of this many, taken in turns
 RUN_REPEATS = 3  # a whole run is timed the best of this many (after one run that counts its physics steps)
 
@@ -301,8 +302,8 @@ def bench_spec(tasks, file: str, method: str, episodes: int, runs: int = 1) -> S
 @contextlib.contextmanager
 def _counting_physics_steps():
     """Counts the decisions and physics steps of every env ``suite.load`` makes meanwhile (the runner's
-    learning and evaluation envs), from each ``step``'s advance of the physics clock: with walls a
-    decision stops at the first physics step that touches one."""
+    learning and evaluation envs) and of the arms of runs in lockstep, from each ``step``'s advance of
+    the physics clock: with walls a decision stops at the first physics step that touches one."""
     count = {"decisions": 0, "steps": 0, "most": 0}
     load = suite.load
 
@@ -322,11 +323,20 @@ def _counting_physics_steps():
         env.step = counted
         return env
 
-    suite.load = counting_load
+    def counting_arms_step(arms, indices, ctrl):  # the runs in lockstep: their arms' clocks
+        before = arms.state[indices, 0]
+        arms_step(arms, indices, ctrl)
+        n = np.round((arms.state[indices, 0] - before) / arms.model.opt.timestep).astype(int)
+        count["decisions"] += int(np.count_nonzero(n))
+        count["steps"] += int(n.sum())
+        count["most"] = max(count["most"], int(n.max(initial=0)))
+
+    arms_step = batch.Arms.step
+    suite.load, batch.Arms.step = counting_load, counting_arms_step
     try:
         yield count
     finally:
-        suite.load = load
+        suite.load, batch.Arms.step = load, arms_step
 
 
 def whole_run(spec: Spec, seed: int = 0, repeats: int = RUN_REPEATS) -> dict:
@@ -498,12 +508,12 @@ def run(args) -> int:
     scale = 0.1 if args.quick else 1.0
     decisions = max(1, round(args.decisions * scale))
     # The whole runs' specs first: a spec file missing or wrong is one line before any measurement.
-    run_specs = [bench_spec(args.tasks, file, method, max(1, round(episodes * scale)))
-                 for file, method, episodes in RUNS + (DEEP_RUNS if _deep_rl_installed() else ())]
+    run_specs = [bench_spec(args.tasks, file, method, max(1, round(episodes * scale)), runs=runs)
+                 for file, method, episodes, runs in RUNS + (DEEP_RUNS if _deep_rl_installed() else ())]
     workers_specs = [bench_spec(args.tasks, file, method, max(1, round(episodes * scale)), runs=WORKERS_RUNS)
                      for file, method, episodes in WORKERS]
     # What --out keeps: every row printed below, and the load on the machine (a shared one skews the timings).
-    record = {"cores": available_cores(), "loadavg_before": os.getloadavg(), "quick": args.quick, "physics": [],
+    record = {"cores": batch.available_cores(), "loadavg_before": os.getloadavg(), "quick": args.quick, "physics": [],
               "vector": [], "learners": [], "ratios": {}, "runs": [], "workers": [], "profile": []}
     print("Settling after a step to random reach targets from the home pose (10 links):")
     for t, err in settling().items():
@@ -519,7 +529,7 @@ def run(args) -> int:
               f"{r['env_physics_steps_per_s']:12,.0f} {r['env_over_raw']:8.0%} {r['gym_physics_steps_per_s']:16,.0f} "
               f"{r['gym_over_raw']:8.0%}")
     print(f"  {'task':20s} {'N':>3s} {'threads':>7s} {'batched':>10s} {'one gym env':>12s} {'batched/one':>12s} "
-          f"{'sync':>10s} {'direct':>10s} {'sync/direct':>12s}   (physics steps/s; {available_cores()} cores)")
+          f"{'sync':>10s} {'direct':>10s} {'sync/direct':>12s}   (physics steps/s; {batch.available_cores()} cores)")
     for domain, task in (("reach", "constant"), ("navigate", "default")):
         r = vector_throughput(domain, task, decisions=decisions)
         record["vector"].append(r)
@@ -582,17 +592,18 @@ def run(args) -> int:
 
 def _whole_runs(run_specs, workers_specs, record) -> None:
     """The rows of whole runs (against raw mj_step, and workers 2 against 1) and the profile, printed and kept."""
-    print(f"A whole `snn-arm run` (one run, one worker, in this process: episodes, greedy evaluations, run file, "
-          f"summary) against raw mj_step(n) of as many physics steps on the same model (best of {RUN_REPEATS} "
+    print(f"A whole `snn-arm run` (one worker, in this process: episodes, greedy evaluations, run files, summary; "
+          f"10 runs in lockstep, else one) against raw mj_step(n) of as many physics steps on the same model "
+          f"(best of {RUN_REPEATS} "
           f"interleaved after one that counts them; CPU: the same on process CPU time; targets on "
           f"{' and '.join(RUN_TARGET_DOMAINS)}: " + ", ".join(f"{k} >= {v}" for k, v in RUN_OVER_RAW.items()) + "):")
-    print(f"  {'task':24s} {'method':31s} {'episodes':>8s} {'decisions':>9s} {'raw steps/s':>12s} "
+    print(f"  {'task':24s} {'method':31s} {'runs':>4s} {'episodes':>8s} {'decisions':>9s} {'raw steps/s':>12s} "
           f"{'run steps/s':>12s} {'run/raw':>8s} {'CPU':>5s} {'target':>7s}")
     for spec in run_specs:
         r = whole_run(spec, repeats=RUN_REPEATS)
         record["runs"].append(r)
         target = run_target(r)
-        print(f"  {r['task']:24s} {r['method']:31s} {r['episodes']:8d} {r['decisions']:9d} "
+        print(f"  {r['task']:24s} {r['method']:31s} {r['runs']:4d} {r['episodes']:8d} {r['decisions']:9d} "
               f"{r['raw_physics_steps_per_s']:12,.0f} {r['run_physics_steps_per_s']:12,.0f} {r['run_over_raw']:8.2f} "
               f"{r['run_over_raw_cpu']:5.2f} {'-' if target is None else f'>= {RUN_OVER_RAW[target]}':>7s}")
     print(f"Workers 2 against workers 1 on the same spec ({WORKERS_RUNS} runs; wall time; target >= "

@@ -73,7 +73,7 @@ def _run(args) -> int:
     if args.resume and (out / "spec.json").exists():  # a folder recorded by snn_arm.gym.Recorder
         spec_lib.check_runnable(results_lib.read_spec(out))
     with runner.interrupt_message(out):
-        results = runner.run_spec(spec, out, workers=args.workers, resume=args.resume, batched=args.batched)
+        results = runner.run_spec(spec, out, workers=args.workers, resume=args.resume)
     score = suite.score(spec.domain)
     print(f"{spec.name}: {spec.runs} runs x {spec.episodes} episodes per method, "
           f"{score.replace('_', ' ')} over the last {results['last5_episodes']} episodes (mean +- std over runs):")
@@ -252,8 +252,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=non_negative_int, help="override the spec's seed")
     p.add_argument("--workers", type=positive(int), help="parallel processes (default: one per core)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    p.add_argument("--batched", action="store_true",
-                   help="step each worker's runs together on one batch of arms (the same files)")
     p.set_defaults(func=_run)
 
     p = sub.add_parser(

@@ -130,7 +130,7 @@ class Network:
         self.n_state = start
 
         low, high = _integer_bounds(action_spec, "action")
-        self.action_shape, self.action_dtype, self._action_low = action_spec.shape, action_spec.dtype, low
+        self.action_shape, self.action_dtype, self.action_low = action_spec.shape, action_spec.dtype, low
         self.n_populations = int(np.prod(action_spec.shape, dtype=int))
         self.population_size = high - low + 1
         self.action_populations = [Population(f"action[{p}]", p * self.population_size, self.population_size)
@@ -188,6 +188,13 @@ class Network:
         active = [firsts + (np.asarray(observation[key]).reshape(-1) - low) for key, firsts, low in self._state_entries]
         return active[0] if len(active) == 1 else np.concatenate(active)
 
+    def states(self, observations: dict) -> np.ndarray:
+        """``state`` of several observations at once: ``observations`` maps each entry to its values
+        stacked on a leading axis; one row of active state neurons per observation."""
+        active = [firsts + (np.asarray(observations[key]).reshape(len(observations[key]), -1) - low)
+                  for key, firsts, low in self._state_entries]
+        return active[0] if len(active) == 1 else np.concatenate(active, axis=1)
+
     def potentials(self, active: np.ndarray, theta: np.ndarray | None = None,
                    connection: Connection | None = None) -> np.ndarray:
         """``u_j = sum_i s_i theta_ij`` of a connection's post-synaptic populations (by default the
@@ -218,7 +225,7 @@ class Network:
 
     def action(self, winners: np.ndarray) -> np.ndarray:
         """The environment action that the winners encode (for bits: the winner's index)."""
-        return (winners + self._action_low).astype(self.action_dtype).reshape(self.action_shape)
+        return (winners + self.action_low).astype(self.action_dtype).reshape(self.action_shape)
 
     def policy(self, weights: np.ndarray, rng: np.random.Generator, beta: float | None = None,
                epsilon: float | None = None):
@@ -241,14 +248,15 @@ class Network:
 
 
 def softmax(u: np.ndarray, beta: float) -> np.ndarray:
-    """rho_j = exp(beta u_j) / sum_{l in p(j)} exp(beta u_l), per population (row).
+    """rho_j = exp(beta u_j) / sum_{l in p(j)} exp(beta u_l), per population (the last axis: rows of
+    (populations, neurons), or of (runs, populations, neurons) for runs in lockstep).
 
     The row maximum is subtracted first, so it stays finite at any beta and |u|.
     """
-    z = u - u.max(axis=1, keepdims=True)
+    z = u - u.max(axis=-1, keepdims=True)
     z *= beta
     np.exp(z, out=z)
-    z /= z.sum(axis=1, keepdims=True)
+    z /= z.sum(axis=-1, keepdims=True)
     return z
 
 

@@ -184,10 +184,10 @@ def load_runs(out, spec: Spec, method: Method) -> list[dict]:
 BYTES_PER_EPISODE = sum(np.dtype(t).itemsize for t in DTYPES.values())
 
 
-def check_memory(spec: Spec, workers: int) -> None:
-    """ValueError (before any work) when the per-episode logs of the jobs running at once would
-    not fit in half of this machine's memory."""
-    at_once = min(workers, len(spec.methods) * spec.runs)
+def check_memory(spec: Spec, at_once: int) -> None:
+    """ValueError (before any work) when the per-episode logs of ``at_once`` jobs (at most all of
+    them) would not fit in half of this machine's memory."""
+    at_once = min(at_once, len(spec.methods) * spec.runs)
     checks.fits_memory(3 * BYTES_PER_EPISODE * spec.episodes * at_once,  # log, checkpoint, file
                        "episodes", f"the logs of {at_once} runs of {spec.episodes} episodes at once",
                        "fewer episodes or --workers")

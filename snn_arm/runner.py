@@ -22,7 +22,8 @@ from typing import NoReturn
 import numpy as np
 
 import snn_arm
-from snn_arm import checkpoint, files, learners, results
+from snn_arm import checkpoint, checks, files, learners, results, suite
+from snn_arm import network as net
 from snn_arm.results import Diverged  # noqa: F401 - raised by run_spec, through results.summarise
 from snn_arm.spec import Spec, make_env, make_learner, run_seeds
 
@@ -30,6 +31,9 @@ from snn_arm.spec import Spec, make_env, make_learner, run_seeds
 # shared file system): at most this much of its work is lost to SIGKILL or a power cut.
 CHECKPOINT_SECONDS = float(os.environ.get("SNN_ARM_CHECKPOINT_SECONDS", 10.0))
 CHECK_SECONDS = 0.2  # how often a job looks for a stop request (and a dead main process)
+# Runs in lockstep pay a cost per decision that is shared by the runs: fewer than this many run
+# faster alone (measured by `snn-arm bench`'s lockstep rows: break-even 2 runs on reach, 4 on navigate).
+LOCKSTEP_MIN_RUNS = 4
 
 
 class Interrupted(Exception):
@@ -66,12 +70,15 @@ def _diverged_path(path: pathlib.Path) -> pathlib.Path:
     return path.with_name(path.stem + ".diverged.json")
 
 
-def _check_finite(result: dict, learner, method, run: int, episode: int) -> str | None:
-    """Why the run diverged at this episode (non-finite return or weights), or None."""
+def _check_finite(result: dict, learner, method, run: int, episode: int, weights_finite=None) -> str | None:
+    """Why the run diverged at this episode (non-finite return or weights), or None;
+    ``weights_finite`` when the caller has checked the weights already."""
     weights = learner.weights
-    bad = ~np.isfinite(weights)
-    if np.isfinite(result["return"]) and not bad.any():
+    if weights_finite is None:
+        weights_finite = bool(np.isfinite(weights).all())
+    if weights_finite and np.isfinite(result["return"]):
         return None
+    bad = ~np.isfinite(weights)
     params = ", ".join(f"{k} {v}" for k, v in method.params.items())
     what = (f"{int(np.isnan(weights).sum())} NaN and {int(np.isinf(weights).sum())} infinite of {weights.size} "
             f"weights" if bad.any() else f"return {result['return']}")
@@ -130,14 +137,15 @@ class Job:
             raise checkpoint.DamagedFile(f"{self.ckpt} does not fit the spec ({type(error).__name__}: "
                                          f"{error})") from None
 
-    def record(self, result: dict, progress=None) -> str | None:
+    def record(self, result: dict, progress=None, weights_finite=None) -> str | None:
         """Books one learning episode: its log, the snapshot and greedy evaluation due after it, and
-        a divergence check. Returns "done" (the run file is written), "diverged", or None."""
+        a divergence check (``weights_finite``: see ``_check_finite``). Returns "done" (the run
+        file is written), "diverged", or None."""
         spec, n = self.spec, self.episode + 1
         for key in results.FIELDS:
             self.log[key][self.episode] = result[key]
         self.episode = n
-        why = _check_finite(result, self.learner, self.method, self.run, n)
+        why = _check_finite(result, self.learner, self.method, self.run, n, weights_finite)
         if why is not None:
             files.write_json(_diverged_path(self.path), {"method": self.method.name, "run": self.run, "episode": n,
                                                           "params": self.method.params, "message": why})
@@ -286,13 +294,29 @@ def run_job(spec: Spec, method_index: int, run: int, out: pathlib.Path, progress
                 job.save_checkpoint()
 
 
-def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_stop=None, tick=None,
-                     threads: int = 1) -> list[str]:
-    """Runs several method x run jobs of one spec in lockstep on one batch of arms
-    (``snn_arm.batch``: every arm's physics in one call), each with its own learner and seeds:
-    the same run files as ``run_job`` on each, bit for bit. Jobs checkpoint and stop at their
-    own episode boundaries; returns each job's outcome ("done", "diverged", "interrupted")."""
+def lockstep_methods(spec: Spec) -> list[int]:
+    """The methods whose runs step in lockstep (``learners.lockstep``): on the arm's domains (one map
+    for every run), a learner that lockstep supports. The others' runs go one by one."""
+    from snn_arm import batch
+    from snn_arm.learners import lockstep
+
+    if spec.domain not in batch.DOMAINS or (suite.draws_map(spec.domain, spec.task)
+                                            and "map_seed" not in spec.task_kwargs):
+        return []
+    env, most = make_env(spec, 0, 0), checks.MEMORY / 4 / (net.RUN_COPIES * 8 * spec.runs)
+    made = {k: make_learner(m, env, 0) for k, m in enumerate(spec.methods) if not m.recorded}
+    # a method's weights all at once, as one run's fit in memory (network._check_size) or run alone
+    return [k for k, learner in made.items() if lockstep.supports(learner) and learner.weights.size <= most]
+
+
+def run_lockstep(spec: Spec, jobs, out: pathlib.Path, progress=None, should_stop=None, tick=None) -> list[str]:
+    """Runs (or resumes) method x run jobs of ``lockstep_methods`` together: their physics on one
+    batch of arms (``snn_arm.batch``: every arm's substeps inside MuJoCo), each method's learners
+    as one ``Lockstep`` (weights with a leading run axis), each job with its own seeds and random
+    streams: the run files of ``run_job`` on each, bit for bit. Jobs checkpoint and stop at their
+    own episode boundaries; returns each job's outcome ("done", "diverged")."""
     from snn_arm import batch as batch_lib
+    from snn_arm.learners import lockstep
 
     outcomes = [_finished(spec, k, r, out) for k, r in jobs]
     todo = [job for job, outcome in zip(jobs, outcomes) if outcome is None]
@@ -300,37 +324,47 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
     if not todo:
         return outcomes
     seeds = [run_seeds(spec, spec.methods[k], r)["env"] for k, r in todo]
-    with batch_lib.Batch(spec.domain, spec.task, seeds, spec.task_kwargs, threads=threads) as arms:
+    with batch_lib.Batch(spec.domain, spec.task, seeds, spec.task_kwargs, threads=1) as arms:
         group = [Job.open(spec, k, r, out, arms.randoms[i]) for i, (k, r) in enumerate(todo)]
-        observers = [learners.observer(job.learner) for job in group]
+        members = {}  # a team per learner setting (a method's runs)
+        for i, job in enumerate(group):
+            members.setdefault(lockstep.key(job.learner), []).append(i)
+        teams = [(np.array(m), lockstep.Lockstep([group[i].learner for i in m])) for m in members.values()]
         n = len(group)
         active, needs_reset = np.ones(n, bool), np.ones(n, bool)
         totals, steps = np.zeros(n), np.zeros(n, np.int64)
         actions = np.zeros((n, arms.action_spec().shape[0]), np.int8)
+        weights_finite = np.ones(n, bool)
         clock, stopping, checkpoint_due = _Clock(), False, np.zeros(n, bool)
         began = time.perf_counter()
         while active.any():
             starting = needs_reset & active
             if starting.any():
-                arms.reset(starting)
+                observations = arms.reset(starting)
                 totals[starting], steps[starting], needs_reset[starting] = 0.0, 0, False
             live = np.flatnonzero(active)
-            for i in live:
-                try:
-                    actions[i] = group[i].learner.act(arms.observation(i))
-                except Exception as error:  # noqa: BLE001 - named by job.failed
-                    group[i].fail(error)
+            acting = []  # (team, the jobs of its members that act)
+            for jobs_of_team, team in teams:
+                runs = np.flatnonzero(active[jobs_of_team])
+                if len(runs):
+                    acting_jobs = jobs_of_team[runs]
+                    try:
+                        actions[acting_jobs] = team.act(runs, {k: v[acting_jobs] for k, v in observations.items()})
+                    except Exception as error:  # noqa: BLE001 - named by job.failed
+                        group[acting_jobs[0]].fail(error)
+                    acting.append((team, acting_jobs))
             with np.errstate(over="ignore", invalid="ignore"):
                 step = arms.step(actions, active)
-                for i in live:
-                    last = bool(step.terminated[i] or step.truncated[i])
+                observations = step.observation
+                for team, acting_jobs in acting:  # one-step rules: the reward alone
                     try:
-                        observers[i](step.reward[i], last, arms.observation(i) if step.truncated[i] else None)
+                        team.observe(step.reward[acting_jobs])
                     except Exception as error:  # noqa: BLE001 - named by job.failed
-                        group[i].fail(error)
-                    totals[i] += step.reward[i]
-                    steps[i] += 1
-                    needs_reset[i] = last
+                        group[acting_jobs[0]].fail(error)
+                    weights_finite[acting_jobs] = np.isfinite(team.theta[team.runs]).all(axis=(1, 2))
+            totals[live] += step.reward[live]
+            steps[live] += 1
+            needs_reset[live] = step.terminated[live] | step.truncated[live]
             now = time.perf_counter()
             for i in live:
                 group[i].spent((now - began) / len(live))
@@ -339,7 +373,8 @@ def run_jobs_batched(spec: Spec, jobs, out: pathlib.Path, progress=None, should_
                 job = group[i]
                 try:
                     status = job.record({"return": totals[i], "final_distance": step.distance[i], "hit": bool(
-                        step.hit[i]), "steps": int(steps[i]), "wall_hit": bool(step.wall[i])}, progress)
+                        step.hit[i]), "steps": int(steps[i]), "wall_hit": bool(step.wall[i])}, progress,
+                        bool(weights_finite[i]))
                 except Exception as error:  # noqa: BLE001 - named by job.failed
                     job.fail(error)
                 if status is None and (stopping or checkpoint_due[i]):
@@ -418,19 +453,19 @@ def _worker_should_stop() -> bool:
             or os.getppid() != _worker_state["parent"])
 
 
-def _work(spec: Spec, group, out: pathlib.Path, batched: bool, progress=None, should_stop=None,
+def _work(spec: Spec, group, out: pathlib.Path, together: bool, progress=None, should_stop=None,
           tick=None) -> list[str]:
-    """Runs a group of jobs: together on one batch of arms, or one after another."""
-    if batched:
-        return run_jobs_batched(spec, group, out, progress, should_stop, tick)
+    """Runs a group of jobs: ``together`` in lockstep, or one after another."""
+    if together:
+        return run_lockstep(spec, group, out, progress, should_stop, tick)
     return [run_job(spec, k, r, out, progress, should_stop, tick) for k, r in group]
 
 
 def _worker(args):
-    spec_dict, group, out, batched = args
+    spec_dict, group, out, together = args
     _worker_state["busy"] = True
     try:
-        return _work(Spec.from_dict(spec_dict), group, pathlib.Path(out), batched, _count, _worker_should_stop)
+        return _work(Spec.from_dict(spec_dict), group, pathlib.Path(out), together, _count, _worker_should_stop)
     except Interrupted:
         if _worker_state["orphaned"] or os.getppid() != _worker_state["parent"]:
             os._exit(0)  # checkpointed; nobody is left to take the result
@@ -535,36 +570,39 @@ def prepare(spec: Spec, out: pathlib.Path, resume: bool) -> None:
 
 
 def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, progress_bar: bool = True,
-             batched: bool = False) -> dict:
+             lockstep: bool = True) -> dict:
     """Runs every method x run of ``spec`` into ``out`` and writes ``results.json``.
 
-    ``batched``: each worker steps its share of the jobs together on one batch of arms
-    (``run_jobs_batched``), instead of one job after another; the files are the same. Raises
-    Interrupted when asked to stop (what is done is kept; ``resume=True`` continues), and
-    Diverged, after every other job has finished, when some runs diverged.
+    Each worker steps its share of the runs of ``lockstep_methods`` together (``run_lockstep``)
+    and runs the others one after another; ``lockstep=False`` runs every job alone (the same
+    files, slower: the reference lockstep is checked against). Raises Interrupted when asked to
+    stop (what is done is kept; ``resume=True`` continues), and Diverged, after every other job
+    has finished, when some runs diverged.
     """
     from tqdm import tqdm
 
     out = pathlib.Path(out)
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    results.check_memory(spec, workers or os.cpu_count() or 1)
+    together = set(lockstep_methods(spec)) if lockstep else set()
+    workers = workers or os.cpu_count() or 1
+    every_job = [(k, r) for k in range(len(spec.methods)) for r in range(spec.runs)]
+    results.check_memory(spec, sum(sorted(len(g) for _, g in _groups(every_job, together, workers))[-workers:]))
     with files.FolderLock(out), Stop() as stop:
         prepare(spec, out, resume)
         clock = WallClock(out)
         jobs = [(k, r) for k in range(len(spec.methods)) for r in range(spec.runs)
                 if not results.run_path(out, spec.methods[k], r).exists()]
-        workers = min(workers or os.cpu_count() or 1, max(1, len(jobs)))
         done = sum(checkpointed_episodes(spec, spec.methods[k], r, out)
                    for k in range(len(spec.methods)) for r in range(spec.runs))
         bar = tqdm(total=len(spec.methods) * spec.runs * spec.episodes, initial=done, unit="ep", desc=spec.name,
                    disable=not progress_bar, file=sys.stderr, mininterval=0.5 if sys.stderr.isatty() else 30.0)
-        # A worker's unit of work: its share of the jobs (batched), or one job.
-        groups = [jobs[w::workers] for w in range(workers)] if batched else [[job] for job in jobs]
+        groups = _groups(jobs, together, workers)
+        workers = min(workers, max(1, len(groups)))
         status = "interrupted"
         try:
             run = _run_in_process if workers == 1 else _run_in_pool
-            outcomes = run(spec, out, groups, batched, workers, bar, stop, clock)
+            outcomes = run(spec, out, groups, workers, bar, stop, clock)
             status = "interrupted" if "interrupted" in outcomes else "finished"
         except WorkerDied:
             status = "worker died"
@@ -577,10 +615,19 @@ def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, 
         return results.summarise(spec, out)
 
 
-def _run_in_process(spec, out, groups, batched, workers, bar, stop, clock) -> list[str]:
+def _groups(jobs, together: set, workers: int) -> list[tuple[bool, list]]:
+    """The units of work, (in lockstep, jobs): the jobs of the methods ``together`` shared among
+    the workers, at least LOCKSTEP_MIN_RUNS to a share, then every other job alone."""
+    steps_together = [job for job in jobs if job[0] in together]
+    shares = min(workers, len(steps_together) // LOCKSTEP_MIN_RUNS)
+    groups = [(True, steps_together[w::shares]) for w in range(shares)]
+    return groups + [(False, [job]) for job in jobs if job[0] not in together or not shares]
+
+
+def _run_in_process(spec, out, groups, workers, bar, stop, clock) -> list[str]:
     try:
-        return [outcome for group in groups
-                for outcome in _work(spec, group, out, batched, bar.update, lambda: stop.requested, clock.tick)]
+        return [outcome for together, group in groups
+                for outcome in _work(spec, group, out, together, bar.update, lambda: stop.requested, clock.tick)]
     except Interrupted:
         return ["interrupted"]
 
@@ -597,7 +644,7 @@ def _context():
     return multiprocessing.get_context("forkserver")
 
 
-def _run_in_pool(spec, out, groups, batched, workers, bar, stop, clock) -> list[str]:
+def _run_in_pool(spec, out, groups, workers, bar, stop, clock) -> list[str]:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
@@ -609,7 +656,7 @@ def _run_in_pool(spec, out, groups, batched, workers, bar, stop, clock) -> list[
     # An executor, not a Pool: a worker that dies breaks it loudly instead of hanging the run.
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(counter, stop_event, os.getpid())) as pool:
-        pending = {pool.submit(_worker, (spec.to_dict(), group, str(out), batched)) for group in groups}
+        pending = {pool.submit(_worker, (spec.to_dict(), group, str(out), together)) for together, group in groups}
         try:
             while pending:
                 done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)

@@ -10,16 +10,17 @@ import pytest
 
 from snn_arm import bench, cli, readme
 
-# One whole run of each task family, a few episodes each (reach: 20 one-decision episodes).
-TINY_RUNS = (("fig5_2_constant.toml", "VF global", 20), ("fig5_2_constant.toml", "CMA-ES", 20),
-             ("fig5_12_navigate.toml", "VF global", 1), ("beyond_cartpole.toml", "Actor-critic", 1))
+# Whole runs of each task family, a few episodes each (reach: 20 one-decision episodes; VF global's four runs
+# step in lockstep, on one batch of arms).
+TINY_RUNS = (("fig5_2_constant.toml", "VF global", 20, 4), ("fig5_2_constant.toml", "CMA-ES", 20, 1),
+             ("fig5_12_navigate.toml", "VF global", 1, 1), ("beyond_cartpole.toml", "Actor-critic", 1, 1))
 
 
 def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
     # Rendering at a tiny size too: 200 frames and 3 episodes at 480 x 480 were most of the test's time.
     render_rate = bench.render_rate
     monkeypatch.setattr(bench, "render_rate", lambda: render_rate(size=(64, 64), frames=20))
-    for name, value in (("RUNS", TINY_RUNS), ("DEEP_RUNS", ()), ("WORKERS", TINY_RUNS[:1]), ("WORKERS_RUNS", 2),
+    for name, value in (("RUNS", TINY_RUNS), ("DEEP_RUNS", ()), ("WORKERS", [TINY_RUNS[0][:3]]), ("WORKERS_RUNS", 2),
                         ("RUN_REPEATS", 1), ("WORKERS_REPEATS", 1), ("PROFILED", (0,))):
         monkeypatch.setattr(bench, name, value)
     assert cli.main(["bench", "--decisions", "40", "--out", str(tmp_path / "bench.json")]) == 0
@@ -44,11 +45,12 @@ def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
                           ("navigate/default", "VF global"), ("cartpole/balance", "Actor-critic")]
     assert all(math.isfinite(r[k]) and r[k] > 0 for r in record["runs"]
                for k in ("run_over_raw", "run_over_raw_cpu", "run_physics_steps_per_s", "raw_physics_steps_per_s"))
-    # reach: 20 learning episodes of one decision, and the greedy evaluation after the last (fig5_2's runs
-    # evaluate every 25000 / 100 episodes, one episode each), each decision 0.2 s of 5 ms physics steps
+    # reach: 4 runs of 20 learning episodes of one decision (on the arms in lockstep), and the greedy evaluation
+    # after the last (fig5_2's runs evaluate every 25000 / 100 episodes, one episode each, on their own envs),
+    # each decision 0.2 s of 5 ms physics steps
     reach = runs["reach/constant", "VF global"]
-    assert (reach["eval_every"], reach["learning_decisions"], reach["decisions"]) == (250, 20, 21)
-    assert (reach["substeps_per_decision"], reach["physics_steps"]) == (40, 21 * 40)
+    assert (reach["runs"], reach["eval_every"], reach["learning_decisions"], reach["decisions"]) == (4, 250, 80, 84)
+    assert (reach["substeps_per_decision"], reach["physics_steps"]) == (40, 84 * 40)
     # cart-pole: dm_control's 10 s episodes of 10 ms steps, decisions of 4 of them: one learning episode
     # and its evaluation of two episodes
     cartpole = runs["cartpole/balance", "Actor-critic"]
@@ -64,8 +66,8 @@ def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
     (profile,) = record["profile"]
     assert profile["task"] == "reach/constant" and profile["parts"]["physics (MuJoCo)"] > 0
     assert sum(profile["parts"].values()) == pytest.approx(1.0)
-    assert re.search(r"^\s+reach/constant\s+VF global\s+20\s+21\s.*>= 0.85$", out, re.M)
-    assert re.search(r"^\s+cartpole/balance\s+Actor-critic\s+1\s+750\s.*\s-$", out, re.M)
+    assert re.search(r"^\s+reach/constant\s+VF global\s+4\s+20\s+84\s.*>= 0.85$", out, re.M)
+    assert re.search(r"^\s+cartpole/balance\s+Actor-critic\s+1\s+1\s+750\s.*\s-$", out, re.M)
 
 
 def test_bench_refuses_a_folder_without_results(tmp_path, capsys):

@@ -337,17 +337,15 @@ class _Spy(traces.VFGlobal):
         super().observe(reward, last, next_observation)
 
 
-@pytest.mark.parametrize("batched", [False, True], ids=["one env", "batched arms"])
 @pytest.mark.parametrize("domain, task, kwargs", [("navigate", "default", {"max_steps": 3}),
                                                   ("reach", "constant", {"n_links": 3})])
-def test_the_runner_hands_the_next_observation_only_at_a_time_limit(tmp_path, monkeypatch, batched, domain, task,
-                                                                    kwargs):
+def test_the_runner_hands_the_next_observation_only_at_a_time_limit(tmp_path, monkeypatch, domain, task, kwargs):
     monkeypatch.setitem(learners.REGISTRY, "spy", _Spy)
     monkeypatch.setattr(_Spy, "seen", [])
     data = dict(domain=domain, task=task, task_kwargs=kwargs, runs=1, episodes=6, seed=0, eval_every=6,
                 eval_episodes=1, methods=[{"name": "spy", "learner": "spy", "alpha": 0.001, "gamma": 0.9}])
     spec = spec_lib.parse_spec(data, name="spy")
-    runner.run_spec(spec, tmp_path, workers=1, progress_bar=False, batched=batched)
+    runner.run_spec(spec, tmp_path, workers=1, progress_bar=False)
     run = np.load(tmp_path / "runs" / "spy" / "run_0.npz")
     # a cut-off: navigate's third decision when the task did not end it (no wall, no target);
     # reach's one decision always ends the task

@@ -243,9 +243,9 @@ def test_fixed_neuron_must_be_a_flag():
         spec_lib.parse_spec(_tiny([{"learner": "vf_global", "fixed_neuron": True}]))
 
 
-def test_batched_runs_and_resumed_runs_equal_plain_ones_with_a_hidden_layer(tmp_path, monkeypatch):
+def test_resumed_runs_equal_plain_ones_with_a_hidden_layer(tmp_path, monkeypatch):
     """Hidden-layer methods (and vf_global_explore's beta schedule, crossing the stops) give the same
-    run files batched, and stopped at episode boundaries and resumed, as in one plain job."""
+    run files stopped at episode boundaries and resumed as in one plain job."""
     from runs import arrays, assert_same_arrays, stop_after
 
     data = _tiny([{"learner": "vf_global", "hidden": 2, "hidden_alpha": 0.05},
@@ -254,9 +254,7 @@ def test_batched_runs_and_resumed_runs_equal_plain_ones_with_a_hidden_layer(tmp_
                  episodes=60)
     spec = spec_lib.parse_spec(data, name="tiny")
     runner.run_spec(spec, tmp_path / "plain", workers=1, progress_bar=False)
-    runner.run_spec(spec, tmp_path / "batched", workers=1, progress_bar=False, batched=True)
     expected = arrays(tmp_path / "plain", spec)
-    assert_same_arrays(expected, arrays(tmp_path / "batched", spec))
     monkeypatch.setattr(runner, "CHECK_SECONDS", -1.0)  # look for a stop request after every episode
     out = tmp_path / "stopped"
     runner.prepare(spec, out, resume=False)

@@ -98,25 +98,35 @@ def test_same_results_whatever_the_worker_count(tmp_path):
     assert any(not np.array_equal(a[k], c[k]) for k in a)
 
 
-@pytest.mark.parametrize("data", [
-    tiny(task="binary", task_kwargs={"n_links": 4}, runs=2, episodes=150, eval_every=37,
-         methods=[{"learner": "vf_global"}, {"learner": "cma_es"}, {"learner": "reinforce"}]),
-    tiny(task="complex_bit", task_kwargs={}, runs=3, episodes=60, methods=[{"learner": "vf_local", "epsilon": 0.1}]),
-    dict(domain="navigate", task="default", runs=3, episodes=6, seed=2,
-         methods=[{"learner": "vf_global", "alpha": 0.001, "beta": 50.0}]),
+@pytest.mark.parametrize("data, together", [
+    (tiny(task="binary", task_kwargs={"n_links": 4}, runs=2, episodes=150, eval_every=37,
+          methods=[{"learner": "vf_global"}, {"learner": "cma_es"}, {"learner": "reinforce"},
+                   {"name": "traces", "learner": "vf_global", "gamma": 0.5},
+                   {"name": "hidden", "learner": "vf_global", "hidden": 2}]), [0, 2]),
+    (tiny(task="complex_bit", task_kwargs={}, runs=4, episodes=60,
+          methods=[{"learner": "vf_local", "epsilon": 0.1}, {"name": "softmax", "learner": "vf_local", "beta": 3.0}]),
+     [0, 1]),
+    (dict(domain="navigate", task="default", runs=4, episodes=6, seed=2,
+          methods=[{"learner": "vf_global", "alpha": 0.001, "beta": 50.0}]), [0]),
 ], ids=["reach-binary", "complex_bit", "navigate"])
-def test_batched_physics_gives_the_same_run_files(tmp_path, data):
-    """Jobs stepped together on one batch of arms: the files of jobs run one by one, bit for bit
-    (navigate: episodes of different lengths, so the jobs reach their boundaries apart)."""
-    spec, _ = run(tmp_path / "single", data, workers=1)
-    run(tmp_path / "batched", data, workers=1, batched=True)
-    run(tmp_path / "batched2", data, workers=2, batched=True)
+def test_runs_in_lockstep_give_the_files_of_runs_one_by_one(tmp_path, data, together):
+    """A method's runs stepped together (one batch of arms, the learners' weights on a run axis):
+    the files of its runs one by one, bit for bit (navigate: episodes of different lengths, so the
+    runs reach their boundaries apart); the other methods (CMA-ES, traces, a hidden layer) run alone."""
+    spec, _ = run(tmp_path / "single", data, workers=1, lockstep=False)
+    assert runner.lockstep_methods(spec) == together
+    jobs = [(k, r) for k in range(len(spec.methods)) for r in range(spec.runs)]
+    for workers in (1, 2):  # every run of those methods steps in lockstep
+        groups = runner._groups(jobs, set(together), workers)
+        assert sorted(job for lockstep, g in groups if lockstep for job in g) == [j for j in jobs if j[0] in together]
+    run(tmp_path / "lockstep", data, workers=1)
+    run(tmp_path / "lockstep2", data, workers=2)
     expected = arrays(tmp_path / "single", spec)
-    assert_same_arrays(expected, arrays(tmp_path / "batched", spec))
-    assert_same_arrays(expected, arrays(tmp_path / "batched2", spec))
+    assert_same_arrays(expected, arrays(tmp_path / "lockstep", spec))
+    assert_same_arrays(expected, arrays(tmp_path / "lockstep2", spec))
 
 
-def test_a_batch_stopped_and_resumed_equals_one_never_stopped(tmp_path, monkeypatch):
+def test_runs_in_lockstep_stopped_and_resumed_equal_runs_never_stopped(tmp_path, monkeypatch):
     data = dict(domain="navigate", task="default", runs=2, episodes=8, seed=4,
                 methods=[{"learner": "vf_global", "alpha": 0.001, "beta": 50.0}, {"learner": "vf_local"}])
     spec, _ = run(tmp_path / "straight", data, workers=1)
@@ -126,8 +136,8 @@ def test_a_batch_stopped_and_resumed_equals_one_never_stopped(tmp_path, monkeypa
     jobs = [(k, r) for k in range(2) for r in range(2)]
     for stop_at in (5, 20, 60):
         with pytest.raises(runner.Interrupted):
-            runner.run_jobs_batched(spec, jobs, out, should_stop=stop_after(stop_at))
-    assert runner.run_jobs_batched(spec, jobs, out) == ["done"] * 4
+            runner.run_lockstep(spec, jobs, out, should_stop=stop_after(stop_at))
+    assert runner.run_lockstep(spec, jobs, out) == ["done"] * 4
     assert_same_arrays(arrays(tmp_path / "straight", spec), arrays(out, spec))
 
 
@@ -218,9 +228,14 @@ def test_progress_counts_every_episode_once(tmp_path, monkeypatch):
 
 
 def test_a_spec_too_big_for_memory_is_refused_before_any_work(tmp_path):
-    # 5e8 episodes pass the time bound; their logs (22 bytes an episode, three copies) need ~31 GiB
+    # 5e8 episodes pass the time bound; their logs (22 bytes an episode, three copies) need ~31 GiB a run
     spec = spec_lib.parse_spec(tiny(), name="tiny", episodes=5 * 10 ** 8)
     with pytest.raises(ValueError, match=r"episodes: the logs of 1 runs of 500000000 episodes at once would take "
                                          r"30.7 GiB"):
+        runner.run_spec(spec, tmp_path / "out", workers=1, progress_bar=False)
+    # runs in lockstep (VF global's four, on the one worker) are in memory at once
+    spec = spec_lib.parse_spec(tiny(runs=4), name="tiny", episodes=10 ** 8)
+    with pytest.raises(ValueError, match=r"episodes: the logs of 4 runs of 100000000 episodes at once would take "
+                                         r"24.6 GiB"):
         runner.run_spec(spec, tmp_path / "out", workers=1, progress_bar=False)
     assert not (tmp_path / "out").exists()

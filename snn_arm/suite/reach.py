@@ -102,9 +102,18 @@ class Reach(base.Task):
         self._target = None
         self.hit_wall = False  # no walls here; the same attribute as navigate's
 
+    @property
+    def targets(self) -> np.ndarray:
+        """The two targets, (+R, 0) and (-R, 0), as rows: row ``label(state)`` is a state's."""
+        return np.array([[self._reach, 0.0], [-self._reach, 0.0]])
+
+    def label(self, state) -> int:
+        """Which target a state asks for: 0 -> (+R, 0), 1 -> (-R, 0)."""
+        return self._label(state)
+
     def target_of(self, state) -> np.ndarray:
         """The (x, y) target a state asks for."""
-        return np.array([self._reach if self._label(state) == 0 else -self._reach, 0.0])
+        return self.targets[self.label(state)]
 
     @property
     def target(self) -> np.ndarray:
