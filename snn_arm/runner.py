@@ -303,8 +303,12 @@ def lockstep_methods(spec: Spec) -> list[int]:
     if spec.domain not in batch.DOMAINS or (suite.draws_map(spec.domain, spec.task)
                                             and "map_seed" not in spec.task_kwargs):
         return []
+    candidates = [k for k, m in enumerate(spec.methods) if not m.recorded
+                  and learners.learner_class(m.learner) in lockstep.RULES]  # no plug-in built for nothing
+    if not candidates:
+        return []
     env, most = make_env(spec, 0, 0), checks.MEMORY / 4 / (net.RUN_COPIES * 8 * spec.runs)
-    made = {k: make_learner(m, env, 0) for k, m in enumerate(spec.methods) if not m.recorded}
+    made = {k: make_learner(spec.methods[k], env, 0) for k in candidates}
     # a method's weights all at once, as one run's fit in memory (network._check_size) or run alone
     return [k for k, learner in made.items() if lockstep.supports(learner) and learner.weights.size <= most]
 
