@@ -415,7 +415,8 @@ def workers_speedup(spec: Spec, repeats: int = WORKERS_REPEATS) -> dict:
 # the name of a built-in); time of numpy, the standard library and other built-ins goes to their callers.
 PROFILE_PARTS = (("physics (MuJoCo)", ("<built-in method mujoco.",)),
                  ("learner", ("/snn_arm/learners/", "/snn_arm/network.py", "/cma/")),
-                 ("task and env (Python)", ("/snn_arm/suite/", "/dm_control/", "/snn_arm/grid.py")),
+                 ("task and env (Python)",
+                  ("/snn_arm/suite/", "/snn_arm/batch.py", "/dm_control/", "/snn_arm/grid.py")),
                  ("runner (loop, evaluations, run file)", ("/snn_arm/runner.py",)),
                  ("files and summary", ("/snn_arm/results.py", "/snn_arm/checkpoint.py", "/snn_arm/files.py",
                                         "/snn_arm/stats.py")))

@@ -210,13 +210,13 @@ def bench_profile(root: pathlib.Path) -> str:
     data = _json(root, "renders/bench.json")
     parts = list(data["profile"][0]["parts"])
     runs = {(r["task"], r["method"]): r for r in data["runs"]}
-    lines = [f"{_bench_caption(root)}: one run of each under cProfile, whose own cost per call inflates the "
-             "Python parts; a decision's time from the same run's unprofiled row:", "",
-             "| task | method | episodes | a decision | " + " | ".join(parts) + " |",
-             "|---|---|---|---|" + "---|" * len(parts)]
+    lines = [f"{_bench_caption(root)}: the runs of each whole-run row under cProfile, whose own cost per call "
+             "inflates the Python parts; a decision's time from the same row unprofiled:", "",
+             "| task | method | runs | episodes | a decision | " + " | ".join(parts) + " |",
+             "|---|---|---|---|---|" + "---|" * len(parts)]
     for r in data["profile"]:
         run = runs[r["task"], r["method"]]
-        lines.append(f"| {r['task']} | {r['method']} | {r['episodes']} | "
+        lines.append(f"| {r['task']} | {r['method']} | {run['runs']} | {r['episodes']} | "
                      f"{1e6 * run['run_seconds'] / run['decisions']:.0f} us | "
                      + " | ".join(f"{r['parts'][part]:.0%}" for part in parts) + " |")
     return "\n".join(lines)

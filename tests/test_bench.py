@@ -136,7 +136,7 @@ def _bench_folder(root, quick_time=None):
                        {"task": "navigate/default", "batched_over_single": 1.19, "sync_over_direct": 0.899}],
             "ratios": {"traces_over_one_step_default_sparse": 1.5, "hidden_8_over_two_layer_complex_xor": 2.5},
             "runs": [{"task": t, "method": m, "learner": learner, "params": params, "run_over_raw": ratio,
-                      "run_over_raw_cpu": ratio + 0.01, "run_seconds": 2.0, "decisions": 4000}
+                      "run_over_raw_cpu": ratio + 0.01, "run_seconds": 2.0, "decisions": 4000, "runs": 1}
                      for t, m, learner, params, ratio in runs],
             "workers": [{"task": "reach/constant", "method": "VF global", "speedup": 1.71, "workers_1_cpu_seconds": 8.0,
                          "workers_2_cpu_seconds": 9.5}],
@@ -209,5 +209,6 @@ def test_the_long_table_judges_every_row_and_the_readme_counts_the_targets_met(t
     assert readme.bench_summary(tmp_path) == ("  2 of 10 targets met ([each](docs/results.md#speed)); a whole run with "
                                               "VF global at 0.68 of raw `mj_step` (>= 0.85).")
     assert readme.bench_profile(tmp_path).splitlines()[2:] == [
-        "| task | method | episodes | a decision | physics (MuJoCo) | learner |", "|---|---|---|---|---|---|",
-        "| reach/constant | VF global | 3000 | 500 us | 60% | 40% |"]
+        "| task | method | runs | episodes | a decision | physics (MuJoCo) | learner |",
+        "|---|---|---|---|---|---|---|",
+        "| reach/constant | VF global | 1 | 3000 | 500 us | 60% | 40% |"]
