@@ -185,12 +185,11 @@ class Network:
 
     def state(self, observation) -> np.ndarray:
         """Indices of the active state neurons (one per population) for an observation."""
-        active = [firsts + (np.asarray(observation[key]).reshape(-1) - low) for key, firsts, low in self._state_entries]
-        return active[0] if len(active) == 1 else np.concatenate(active)
+        return self.states({key: np.asarray(observation[key]).reshape(1, -1) for key, _, _ in self._state_entries})[0]
 
     def states(self, observations: dict) -> np.ndarray:
-        """``state`` of several observations at once: ``observations`` maps each entry to its values
-        stacked on a leading axis; one row of active state neurons per observation."""
+        """The active state neurons of several observations at once (runs in lockstep): ``observations``
+        maps each entry to its values stacked on a leading axis; one row per observation."""
         active = [firsts + (np.asarray(observations[key]).reshape(len(observations[key]), -1) - low)
                   for key, firsts, low in self._state_entries]
         return active[0] if len(active) == 1 else np.concatenate(active, axis=1)
