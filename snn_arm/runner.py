@@ -595,8 +595,7 @@ def run_spec(spec: Spec, out, workers: int | None = None, resume: bool = False, 
     with files.FolderLock(out), Stop() as stop:
         prepare(spec, out, resume)
         clock = WallClock(out)
-        jobs = [(k, r) for k in range(len(spec.methods)) for r in range(spec.runs)
-                if not results.run_path(out, spec.methods[k], r).exists()]
+        jobs = [(k, r) for k, r in every_job if not results.run_path(out, spec.methods[k], r).exists()]
         done = sum(checkpointed_episodes(spec, spec.methods[k], r, out)
                    for k in range(len(spec.methods)) for r in range(spec.runs))
         bar = tqdm(total=len(spec.methods) * spec.runs * spec.episodes, initial=done, unit="ep", desc=spec.name,
