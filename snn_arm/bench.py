@@ -307,6 +307,13 @@ def _counting_physics_steps():
     count = {"decisions": 0, "steps": 0, "most": 0}
     load = suite.load
 
+    def tally(advanced, dt) -> None:
+        """Books decisions from their physics clocks' advance (0: a step that only reset an episode)."""
+        n = np.round(np.atleast_1d(advanced) / dt).astype(int)
+        count["decisions"] += int(np.count_nonzero(n))
+        count["steps"] += int(n.sum())
+        count["most"] = max(count["most"], int(n.max(initial=0)))
+
     def counting_load(*args, **kwargs):
         env = load(*args, **kwargs)
         step, dt = env.step, env.physics.timestep()
@@ -314,11 +321,7 @@ def _counting_physics_steps():
         def counted(action):
             before = env.physics.data.time
             result = step(action)
-            n = round((env.physics.data.time - before) / dt)
-            if n > 0:  # not a step that only reset a finished episode
-                count["decisions"] += 1
-                count["steps"] += n
-                count["most"] = max(count["most"], n)
+            tally(env.physics.data.time - before, dt)
             return result
         env.step = counted
         return env
@@ -326,10 +329,7 @@ def _counting_physics_steps():
     def counting_arms_step(arms, indices, ctrl):  # the runs in lockstep: their arms' clocks
         before = arms.state[indices, 0]
         arms_step(arms, indices, ctrl)
-        n = np.round((arms.state[indices, 0] - before) / arms.model.opt.timestep).astype(int)
-        count["decisions"] += int(np.count_nonzero(n))
-        count["steps"] += int(n.sum())
-        count["most"] = max(count["most"], int(n.max(initial=0)))
+        tally(arms.state[indices, 0] - before, arms.model.opt.timestep)
 
     arms_step = batch.Arms.step
     suite.load, batch.Arms.step = counting_load, counting_arms_step
