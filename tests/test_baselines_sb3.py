@@ -64,6 +64,9 @@ def test_a_baseline_learns_as_sb3s_own_learn_loop_does(name, domain, task, kwarg
         "MlpPolicy", Bits(OneHot(gymnasium.make(f"snn_arm/{domain}-{task}-v0", **kwargs))), seed=seed, device="cpu",
         policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
         **{k: v for k, v in params.items() if k != "net_arch"})
+    from stable_baselines3.common.logger import Logger
+
+    reference.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes a folder in the temp dir
     reference.learn(total_timesteps=steps)
 
     env = gymnasium.make(f"snn_arm/{domain}-{task}-v0", **kwargs)
