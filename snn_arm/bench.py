@@ -12,6 +12,7 @@ much.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import itertools
 import math
 import os
@@ -472,8 +473,8 @@ def decision_profile(spec: Spec) -> dict:
             "episodes": spec.episodes, "profiled_seconds": total, "parts": parts}
 
 
-def render_rate(size=(480, 480), frames: int = 200) -> dict:
-    """Frames/s of the ``top`` camera alone, and of a whole rendered navigate episode
+def render_rate(size=(480, 480), frames: int = 200, episodes: int = 3) -> dict:
+    """Frames/s of the ``top`` camera alone, and of whole rendered navigate episodes
     (physics, caption and mp4 encoding included)."""
     from snn_arm import render
 
@@ -487,16 +488,12 @@ def render_rate(size=(480, 480), frames: int = 200) -> dict:
     camera_fps = frames / (time.perf_counter() - start)
     with tempfile.TemporaryDirectory() as tmp:
         policy = render.random_policy(env.action_spec(), np.random.default_rng(0))
-        result = render.render_episodes(env, policy, 3, pathlib.Path(tmp) / "bench.mp4", size=size)
+        result = render.render_episodes(env, policy, episodes, pathlib.Path(tmp) / "bench.mp4", size=size)
     return {"size": size, "camera_fps": camera_fps, "episode_fps": result["fps_rendered"]}
 
 
 def _deep_rl_installed() -> bool:
-    try:
-        import stable_baselines3  # noqa: F401 - the extra .[baselines]
-    except ImportError:
-        return False
-    return True
+    return importlib.util.find_spec("stable_baselines3") is not None  # the extra .[baselines], not imported yet
 
 
 def run(args) -> int:

@@ -19,7 +19,7 @@ TINY_RUNS = (("fig5_2_constant.toml", "VF global", 20, 4), ("fig5_2_constant.tom
 def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
     # Rendering at a tiny size too: 200 frames and 3 episodes at 480 x 480 were most of the test's time.
     render_rate = bench.render_rate
-    monkeypatch.setattr(bench, "render_rate", lambda: render_rate(size=(64, 64), frames=20))
+    monkeypatch.setattr(bench, "render_rate", lambda: render_rate(size=(64, 64), frames=20, episodes=1))
     for name, value in (("RUNS", TINY_RUNS), ("DEEP_RUNS", ()), ("WORKERS", [TINY_RUNS[0][:3]]), ("WORKERS_RUNS", 2),
                         ("RUN_REPEATS", 1), ("WORKERS_REPEATS", 1), ("PROFILED", (0,))):
         monkeypatch.setattr(bench, name, value)
