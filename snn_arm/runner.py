@@ -360,15 +360,18 @@ def run_lockstep(spec: Spec, jobs, out: pathlib.Path, progress=None, should_stop
             with np.errstate(over="ignore", invalid="ignore"):
                 step = arms.step(actions, active)
                 observations = step.observation
-                for team, acting_jobs in acting:  # one-step rules: the reward alone
+                ended = step.terminated | step.truncated
+                for team, acting_jobs in acting:  # traces also bootstrap from s' where the time limit cut off
+                    cut = step.truncated[acting_jobs]
+                    following = {k: v[acting_jobs] for k, v in observations.items()} if cut.any() else None
                     try:
-                        team.observe(step.reward[acting_jobs])
+                        team.observe(step.reward[acting_jobs], ended[acting_jobs], following, cut)
                     except Exception as error:  # noqa: BLE001 - named by job.failed
                         group[acting_jobs[0]].fail(error)
                     weights_finite[acting_jobs] = np.isfinite(team.theta[team.runs]).all(axis=(1, 2))
             totals[live] += step.reward[live]
             steps[live] += 1
-            needs_reset[live] = step.terminated[live] | step.truncated[live]
+            needs_reset[live] = ended[live]
             now = time.perf_counter()
             for i in live:
                 group[i].spent((now - began) / len(live))
