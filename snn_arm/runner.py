@@ -333,7 +333,7 @@ def run_lockstep(spec: Spec, jobs, out: pathlib.Path, progress=None, should_stop
         members = {}  # a team per learner setting (a method's runs)
         for i, job in enumerate(group):
             members.setdefault(lockstep.key(job.learner), []).append(i)
-        teams = [(np.array(m), lockstep.Lockstep([group[i].learner for i in m])) for m in members.values()]
+        teams = [(np.array(m), lockstep.group([group[i].learner for i in m])) for m in members.values()]
         n = len(group)
         active, needs_reset = np.ones(n, bool), np.ones(n, bool)
         totals, steps = np.zeros(n), np.zeros(n, np.int64)

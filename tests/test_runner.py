@@ -102,7 +102,8 @@ def test_same_results_whatever_the_worker_count(tmp_path):
     (tiny(task="binary", task_kwargs={"n_links": 4}, runs=2, episodes=150, eval_every=37,
           methods=[{"learner": "vf_global"}, {"learner": "cma_es"}, {"learner": "reinforce"},
                    {"name": "traces", "learner": "vf_global", "gamma": 0.5},
-                   {"name": "hidden", "learner": "vf_global", "hidden": 2}]), [0, 2, 3]),
+                   {"name": "hidden", "learner": "vf_global", "hidden": 2},
+                   {"name": "baseline", "learner": "actor_critic", "gamma": 0.0, "lambda": 0.0}]), [0, 2, 3, 5]),
     (tiny(task="complex_bit", task_kwargs={}, runs=4, episodes=60,
           methods=[{"learner": "vf_local", "epsilon": 0.1}, {"name": "softmax", "learner": "vf_local", "beta": 3.0}]),
      [0, 1]),
@@ -112,13 +113,12 @@ def test_same_results_whatever_the_worker_count(tmp_path):
     (dict(domain="navigate", task="default_sparse", runs=4, episodes=8, seed=3, task_kwargs={"max_steps": 40},
           methods=[{"learner": "vf_global", "alpha": 0.01, "beta": 5.0, "gamma": 0.9, "lambda": 0.8},
                    {"learner": "vf_local", "alpha": 0.01, "epsilon": 0.2, "gamma": 0.98, "lambda": 0.5},
-                   {"learner": "actor_critic"}]), [0, 1]),
+                   {"learner": "actor_critic"}]), [0, 1, 2]),
 ], ids=["reach-binary", "complex_bit", "navigate", "navigate-traces"])
 def test_runs_in_lockstep_give_the_files_of_runs_one_by_one(tmp_path, data, together):
     """A method's runs stepped together (one batch of arms, the learners' weights on a run axis):
     the files of its runs one by one, bit for bit (navigate: episodes of different lengths, so the
-    runs reach their boundaries apart); the other methods (CMA-ES, a hidden layer, the actor-critic)
-    run alone."""
+    runs reach their boundaries apart); the other methods (CMA-ES, a hidden layer) run alone."""
     spec, _ = run(tmp_path / "single", data, workers=1, lockstep=False)
     assert runner.lockstep_methods(spec) == together
     jobs = [(k, r) for k in range(len(spec.methods)) for r in range(spec.runs)]
@@ -135,16 +135,17 @@ def test_runs_in_lockstep_give_the_files_of_runs_one_by_one(tmp_path, data, toge
 def test_runs_in_lockstep_stopped_and_resumed_equal_runs_never_stopped(tmp_path, monkeypatch):
     data = dict(domain="navigate", task="default", runs=2, episodes=8, seed=4,
                 methods=[{"learner": "vf_global", "alpha": 0.001, "beta": 50.0},
-                         {"learner": "vf_local", "gamma": 0.9, "lambda": 0.7}])  # one-step, and traces
+                         {"learner": "vf_local", "gamma": 0.9, "lambda": 0.7},  # one-step, and traces
+                         {"learner": "actor_critic"}])
     spec, _ = run(tmp_path / "straight", data, workers=1, lockstep=False)
     monkeypatch.setattr(runner, "CHECK_SECONDS", -1.0)
     out = tmp_path / "stopped"
     runner.prepare(spec, out, resume=False)
-    jobs = [(k, r) for k in range(2) for r in range(2)]
+    jobs = [(k, r) for k in range(3) for r in range(2)]
     for stop_at in (5, 20, 60):
         with pytest.raises(runner.Interrupted):
             runner.run_lockstep(spec, jobs, out, should_stop=stop_after(stop_at))
-    assert runner.run_lockstep(spec, jobs, out) == ["done"] * 4
+    assert runner.run_lockstep(spec, jobs, out) == ["done"] * 6
     assert_same_arrays(arrays(tmp_path / "straight", spec), arrays(out, spec))
 
 

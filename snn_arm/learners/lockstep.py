@@ -1,19 +1,18 @@
-"""A method's runs in lockstep: the thesis's three rules (``hebbian``) on many runs at once.
+"""A method's runs in lockstep: the thesis's rules (``hebbian``, ``traces``) and the actor-critic on many runs at once.
 
-A decision of one Hebbian learner is a handful of numpy calls on small arrays (the potentials,
-the softmax, the draw, the update), each costing more in Python than in arithmetic. Here the
-learners of several runs of one method keep their weights as rows of one array with a leading
-run axis, and each of those calls is made once for all of them. Each run keeps its own random
-stream (its learner's Generator draws its own numbers, in its own order), and every value is
-computed by the same operations in the same order as ``Hebbian.act``/``observe`` (and
-``traces``' subclasses) do: the run files are those of the runs one by one (the golden test and
-tests/test_runner.py guard it).
+A decision of one Hebbian learner is a handful of numpy calls on small arrays (the potentials, the
+softmax, the draw, the update), each costing more in Python than in arithmetic. Here the learners of
+several runs of one method keep their weights as rows of one array with a leading run axis, and each
+of those calls is made once for all of them. Each run keeps its own random stream (its learner's
+Generator draws its own numbers, in its own order), and every value is computed by the same
+operations in the same order as the learner's own ``act``/``observe`` do: the run files are those of
+the runs one by one (the golden test and tests/test_runner.py guard it).
 
-Supported: ``vf_global`` and ``vf_local`` (one-step, or with traces: ``learners.traces``) and
-``reinforce``, without a hidden layer, softmax or epsilon-greedy (``supports``); any other learner
-runs alone, as before. The traced rules' eligibility traces are dense here, an array of the
-weights' shape per run, decayed, dropped below ``traces.TRACE_FLOOR`` and applied only where a
-run's own sparse traces would be non-zero, so each weight gets the same sums.
+Supported: ``vf_global`` and ``vf_local`` (one-step, or with traces: ``learners.traces``),
+``reinforce`` and ``actor_critic``, without a hidden layer, softmax or epsilon-greedy
+(``supports``); any other learner runs alone, as before. Eligibility traces are dense here, an array
+of the weights' shape per run (``RunTraces``), decayed, dropped below ``traces.TRACE_FLOOR`` and
+applied only where a run's own sparse traces would be non-zero, so each weight gets the same sums.
 """
 
 from __future__ import annotations
@@ -23,10 +22,11 @@ import numpy as np
 from snn_arm import network as net
 from snn_arm.learners import traces
 from snn_arm.learners.activation import Softmax
+from snn_arm.learners.actor_critic import ActorCritic
 from snn_arm.learners.hebbian import Reinforce, VFGlobal, VFLocal
 
 # The learner classes of the entry points, by exact class (a subclass may change what a decision does).
-RULES = (traces.VFGlobal, traces.VFLocal, Reinforce)
+RULES = (traces.VFGlobal, traces.VFLocal, Reinforce, ActorCritic)
 
 
 def supports(learner) -> bool:
@@ -34,46 +34,89 @@ def supports(learner) -> bool:
     return type(learner) in RULES and not learner.network.hidden
 
 
-def _discounts(learner) -> tuple[float, float]:
-    return getattr(learner, "gamma", 0.0), getattr(learner, "lam", 0.0)
-
-
 def key(learner):
-    """Learners with the same key can share a group: the same rule, activation, learning rate and
+    """Learners with the same key can share a group: the same rule, activation, learning rates and
     discounts."""
-    return type(learner), learner.activation, learner.alpha, _discounts(learner), learner.network.theta.shape
+    return (type(learner), learner.activation, learner.alpha, getattr(learner, "alpha_critic", None),
+            getattr(learner, "gamma", 0.0), getattr(learner, "lam", 0.0), learner.network.theta.shape)
+
+
+def group(learners) -> "Lockstep":
+    """The lockstep group of ``learners`` (``supports`` each, one ``key``)."""
+    learners = list(learners)
+    if not learners or not all(supports(lr) for lr in learners) or len({key(lr) for lr in learners}) != 1:
+        raise ValueError("a lockstep group takes learners of one supported rule with the same settings")
+    if type(learners[0]) is ActorCritic:
+        return ActorCriticLockstep(learners)
+    return TracedVFLockstep(learners) if getattr(learners[0], "gamma", 0) > 0 else Lockstep(learners)
+
+
+class RunTraces:
+    """``traces.Traces`` of each run of a group, dense: e (runs, state neurons, post-synaptic
+    neurons). A row is kept (non-zero) from its last activity until it decays below the floor or
+    the episode ends, as there; every operation touches the kept rows only."""
+
+    def __init__(self, n_runs: int, n_state: int, n_post: int):
+        self.e = np.zeros((n_runs, n_state, n_post))
+        self.kept = np.zeros((n_runs, n_state), bool)
+        self.last = np.zeros((n_runs, n_state), np.int64)  # the step at which each row was last active
+        self.count = np.zeros(n_runs, np.int64)            # each run's decays so far
+
+    def decay(self, runs, factor: float) -> None:
+        self.count[runs] += 1
+        r, i = np.nonzero(self.kept[runs])
+        kept = runs[r]
+        self.e[kept, i] *= factor
+        if factor < 1:  # rows inactive for so long that they fell below the floor
+            old = self.count[kept] - self.last[kept, i] > np.log(traces.TRACE_FLOOR) / np.log(max(factor, 1e-300))
+            self.e[kept[old], i[old]] = 0.0
+            self.kept[kept[old], i[old]] = False
+
+    def _visit(self, runs, s) -> None:
+        self.last[runs[:, None], s] = self.count[runs][:, None]
+        self.kept[runs[:, None], s] = True
+
+    def replace(self, runs, s, a) -> None:
+        """e_ij = 1 for each run's active state neurons ``s`` (rows) and winners ``a`` (rows)."""
+        self._visit(runs, s)
+        self.e[runs[:, None, None], s[:, :, None], a[:, None, :]] = 1.0
+
+    def accumulate(self, runs, s, x) -> None:
+        """e_ij += x_j for each run's active state neurons ``s`` (``x``: a row per run)."""
+        self._visit(runs, s)
+        self.e[runs[:, None], s] += x[:, None, :]
+
+    def apply(self, weights, runs, step) -> None:
+        """weights_ij += step_j e_ij of each run (``step``: (runs, post-synaptic neurons) or (runs, 1))."""
+        r, i = np.nonzero(self.kept[runs])
+        weights[runs[r], i] += step[r] * self.e[runs[r], i]
+
+    def clear(self, runs) -> None:
+        r, i = np.nonzero(self.kept[runs])
+        self.e[runs[r], i] = 0.0
+        self.kept[runs[r], i] = False
 
 
 class Lockstep:
-    """The learners (``supports`` each, one ``key``) of several runs, acting and learning together.
+    """The learners of several runs, acting and learning together: the one-step rules (eq. 4.3,
+    4.5, 4.8); the subclasses add traces.
 
     Their weights become views into one (runs, state neurons, action neurons) array, so each
     learner (its ``weights``, ``state``, ``restore``, greedy policy) stays what it was.
     """
 
     def __init__(self, learners):
-        learners = list(learners)
-        if not learners or not all(supports(lr) for lr in learners) or len({key(lr) for lr in learners}) != 1:
-            raise ValueError("a lockstep group takes learners of one supported rule with the same settings")
         self.learners = learners
         first = learners[0]
         self.network, self.rule, self.activation, self.alpha = first.network, type(first), first.activation, \
             first.alpha
+        self.gamma, self.lam = getattr(first, "gamma", 0.0), getattr(first, "lam", 0.0)
         self.theta = np.stack([lr.network.theta for lr in learners])
         for i, lr in enumerate(learners):
             lr.network.theta = self.theta[i]
         network = self.network
         self._firsts = network.population_size * np.arange(network.n_populations)
         self.runs = self._s = self._a = self._u = self._rho = None
-        self.gamma, self.lam = _discounts(first)
-        if self.gamma > 0:  # every run at an episode boundary: no trace, no delta waiting
-            self._e = np.zeros_like(self.theta)                      # e_ij of each run
-            self._kept = np.zeros(self.theta.shape[:2], bool)          # rows of a run's non-zero traces
-            self._last = np.zeros(self.theta.shape[:2], np.int64)     # the step each row was last active
-            self._count = np.zeros(len(learners), np.int64)           # each run's decays so far
-            self._waiting = np.zeros(len(learners), bool)             # r - Q(s, a) kept for gamma Q(s', a')
-            self._pending = np.zeros((len(learners), network.n_populations) if issubclass(self.rule, VFLocal)
-                                     else len(learners))
 
     def _potentials(self, runs, s):
         """u_j = sum_i s_i theta_ij of each run, shaped (runs, populations, neurons per population)."""
@@ -102,58 +145,13 @@ class Lockstep:
         s = network.states(observations)                                # (R, k) active state neurons
         u = self._potentials(runs, s)
         winners, rho = self._choose(runs, u)
-        a = self._firsts + winners
-        if self.gamma > 0:
-            self._before_step(runs, s, a, u)
-        self.runs, self._s, self._a, self._u, self._rho = runs, s, a, u, rho
+        self.runs, self._s, self._a, self._u, self._rho = runs, s, self._firsts + winners, u, rho
         return (winners + network.action_low).astype(network.action_dtype)
 
-    def _before_step(self, runs, s, a, u) -> None:
-        """traces.VFGlobal/VFLocal.act after the draw: the waiting deltas plus gamma Q(s, a) learnt
-        (u then recomputed under the new weights), the traces decayed and replaced at (s, a)."""
-        waiting = np.flatnonzero(self._waiting[runs])
-        if waiting.size:
-            q = self._q(u[waiting].reshape(len(waiting), -1), a[waiting])
-            self._learn(runs[waiting], self._pending[runs[waiting]] + self.gamma * q)
-            u[waiting] = self._potentials(runs[waiting], s[waiting])
-        factor = self.gamma * self.lam
-        self._count[runs] += 1
-        r, i = np.nonzero(self._kept[runs])  # the rows of non-zero traces, as traces.Traces.decay keeps them
-        kept = runs[r]
-        self._e[kept, i] *= factor
-        if factor < 1:  # rows inactive for so long that they fell below the floor
-            old = self._count[kept] - self._last[kept, i] > np.log(traces.TRACE_FLOOR) / np.log(max(factor, 1e-300))
-            self._e[kept[old], i[old]] = 0.0
-            self._kept[kept[old], i[old]] = False
-        self._last[runs[:, None], s] = self._count[runs][:, None]
-        self._kept[runs[:, None], s] = True
-        self._e[runs[:, None, None], s[:, :, None], a[:, None, :]] = 1.0
-
-    def _drop(self, runs, rows) -> None:
-        """Zeroes the traces of ``rows`` (a (len(runs), state neurons) mask)."""
-        r, i = np.nonzero(rows)
-        self._e[runs[r], i] = 0.0
-        self._kept[runs[r], i] = False
-
-    def _q(self, u, a):
-        """Q(s, a) of each run from its potentials (runs, action neurons): the winners' sum (VF
-        global) or each population's winner (VF local)."""
-        q = u[np.arange(len(u))[:, None], a]
-        return q if issubclass(self.rule, VFLocal) else q.sum(axis=1)
-
-    def _learn(self, runs, delta) -> None:
-        """dtheta_ij = alpha delta_{p(j)} e_ij on each run's kept rows (traces.Traces.apply)."""
-        step = self.alpha * delta
-        step = np.repeat(step, self.network.population_size, axis=1) if step.ndim == 2 else step[:, None]
-        r, i = np.nonzero(self._kept[runs])
-        self.theta[runs[r], i] += step[r] * self._e[runs[r], i]
-
     def observe(self, rewards: np.ndarray, last=None, next_observations=None, cut=None) -> None:
-        """Each acting run's update (eq. 4.3, 4.5 or 4.8) from its reward (one per run of ``act``).
-        With traces also ``last`` (the episode ended) and, where the time limit ``cut`` it off,
+        """Each acting run's update from its reward (one per run of ``act``). The subclasses with
+        traces also need ``last`` (the episode ended) and, where the time limit ``cut`` it off,
         the ``next_observations`` (rows of those runs) that the TD target bootstraps from."""
-        if self.gamma > 0:
-            return self._observe_traced(rewards, np.asarray(last, bool), next_observations, cut)
         runs, s, a, alpha = self.runs, self._s, self._a, self.alpha
         u = self._u.reshape(len(runs), -1)
         rows = np.arange(len(runs))[:, None]
@@ -169,20 +167,120 @@ class Lockstep:
             delta = (alpha * (rewards[:, None] - u[rows, a]))[:, None, :]
         self.theta[runs[:, None, None], s[:, :, None], a[:, None, :]] += delta
 
-    def _observe_traced(self, rewards, last, next_observations, cut) -> None:
-        """traces.VFGlobal/VFLocal.observe: delta = r - Q(s, a) (+ gamma Q(s', a') where cut off),
-        learnt now after the last step, else kept for the next act."""
+    def _cut(self, cut):
+        return np.flatnonzero(cut) if cut is not None and self.gamma > 0 else np.empty(0, np.intp)
+
+    def _keep_or_learn(self, delta, last) -> None:
+        """traces.learn_or_keep for each acting run: learn now after the last step (or with gamma 0),
+        else keep delta for the next act; the last step's traces cleared."""
+        runs = self.runs
+        keep = ~last if self.gamma > 0 else np.zeros(len(runs), bool)
+        self._waiting[runs] = keep
+        self._pending[runs[keep]] = delta[keep]
+        if (~keep).any():
+            self._learn(runs[~keep], delta[~keep])
+        for t in self._traces:
+            t.clear(runs[last])
+
+
+class TracedVFLockstep(Lockstep):
+    """``traces.VFGlobal``/``VFLocal`` at gamma > 0: SARSA(lambda) on the distributed Q."""
+
+    def __init__(self, learners):
+        super().__init__(learners)
+        network, n = self.network, len(learners)
+        self.traces = RunTraces(n, network.n_state, network.n_action)
+        self._traces = (self.traces,)
+        self._waiting = np.zeros(n, bool)  # r - Q(s, a) kept for gamma Q(s', a'), none at an episode boundary
+        self._pending = np.zeros((n, network.n_populations) if issubclass(self.rule, VFLocal) else n)
+
+    def act(self, runs, observations):
+        action = super().act(runs, observations)
+        s, a, u = self._s, self._a, self._u
+        waiting = np.flatnonzero(self._waiting[runs])
+        if waiting.size:  # delta + gamma Q(s, a) learnt; u again under the new weights
+            q = self._q(u[waiting].reshape(len(waiting), -1), a[waiting])
+            self._learn(runs[waiting], self._pending[runs[waiting]] + self.gamma * q)
+            u[waiting] = self._potentials(runs[waiting], s[waiting])
+        self.traces.decay(runs, self.gamma * self.lam)
+        self.traces.replace(runs, s, a)
+        return action
+
+    def _q(self, u, a):
+        """Q(s, a) of each run from its potentials (runs, action neurons): the winners' sum (VF
+        global) or each population's winner (VF local)."""
+        q = u[np.arange(len(u))[:, None], a]
+        return q if issubclass(self.rule, VFLocal) else q.sum(axis=1)
+
+    def _learn(self, runs, delta) -> None:
+        """dtheta_ij = alpha delta_{p(j)} e_ij."""
+        step = self.alpha * delta
+        step = np.repeat(step, self.network.population_size, axis=1) if step.ndim == 2 else step[:, None]
+        self.traces.apply(self.theta, runs, step)
+
+    def observe(self, rewards, last=None, next_observations=None, cut=None) -> None:
+        """delta = r - Q(s, a), plus gamma Q(s', a') where cut off (a' drawn as the next act would)."""
         runs = self.runs
         q = self._q(self._u.reshape(len(runs), -1), self._a)
         delta = (rewards[:, None] if q.ndim == 2 else rewards) - q
-        cut = np.flatnonzero(cut) if cut is not None else np.empty(0, np.intp)
+        cut = self._cut(cut)
         if cut.size:
             s = self.network.states({k: v[cut] for k, v in next_observations.items()})
             u = self._potentials(runs[cut], s)
-            winners, _ = self._choose(runs[cut], u)  # a' drawn as the next act would
+            winners, _ = self._choose(runs[cut], u)
             delta[cut] += self.gamma * self._q(u.reshape(len(cut), -1), self._firsts + winners)
-        self._waiting[runs] = ~last
-        self._pending[runs[~last]] = delta[~last]
-        if last.any():
-            self._learn(runs[last], delta[last])
-            self._drop(runs[last], self._kept[runs[last]])
+        self._keep_or_learn(delta, np.asarray(last, bool))
+
+
+class ActorCriticLockstep(Lockstep):
+    """``actor_critic.ActorCritic``: each run's critic weights also views into one array."""
+
+    def __init__(self, learners):
+        super().__init__(learners)
+        network, n = self.network, len(learners)
+        self.alpha_critic = learners[0].alpha_critic
+        self.critic = np.stack([lr.critic_weights for lr in learners])
+        for i, lr in enumerate(learners):
+            lr.critic_weights = self.critic[i]
+        self.critic_traces = RunTraces(n, network.n_state, 1)
+        self.actor_traces = RunTraces(n, network.n_state, network.n_action)
+        self._traces = (self.critic_traces, self.actor_traces)
+        self._waiting, self._pending = np.zeros(n, bool), np.zeros(n)  # r - V(s), waiting for gamma V(s')
+
+    def _value(self, runs, s):
+        """V(s) = sum_i s_i w_i of each run."""
+        return self.critic[runs[:, None], s, 0].sum(axis=1)
+
+    def _learn(self, runs, delta) -> None:
+        self.critic_traces.apply(self.critic, runs, (self.alpha_critic * delta)[:, None])
+        self.actor_traces.apply(self.theta, runs, (self.alpha * delta)[:, None])
+
+    def act(self, runs, observations):
+        network = self.network
+        s = network.states(observations)
+        waiting = np.flatnonzero(self._waiting[runs])
+        if waiting.size:  # delta + gamma V(s) learnt before this decision's potentials
+            self._learn(runs[waiting], self._pending[runs[waiting]] + self.gamma * self._value(runs[waiting],
+                                                                                                 s[waiting]))
+        u = self._potentials(runs, s)
+        winners, rho = self._choose(runs, u)
+        a = self._firsts + winners
+        a_minus_rho = -rho.reshape(len(runs), -1)
+        a_minus_rho[np.arange(len(runs))[:, None], a] += 1.0
+        decay = self.gamma * self.lam
+        self.critic_traces.decay(runs, decay)
+        self.critic_traces.replace(runs, s, np.zeros((len(runs), 1), np.intp))
+        self.actor_traces.decay(runs, decay)
+        self.actor_traces.accumulate(runs, s, a_minus_rho)
+        self.runs, self._s = runs, s
+        return (winners + network.action_low).astype(network.action_dtype)
+
+    def observe(self, rewards, last=None, next_observations=None, cut=None) -> None:
+        """delta = r - V(s), plus gamma V(s') where cut off."""
+        runs = self.runs
+        delta = rewards - self._value(runs, self._s)
+        cut = self._cut(cut)
+        if cut.size:
+            s = self.network.states({k: v[cut] for k, v in next_observations.items()})
+            delta[cut] += self.gamma * self._value(runs[cut], s)
+        self._keep_or_learn(delta, np.asarray(last, bool))
