@@ -275,7 +275,7 @@ RUNS = (("fig5_2_constant.toml", "VF global", 2000, 10), ("fig5_2_constant.toml"
         ("fig5_2_constant.toml", "REINFORCE", 2000, 10), ("fig5_2_constant.toml", "CMA-ES", 2000, 1),
         ("fig5_12_navigate.toml", "VF global", 30, 10), ("beyond_navigate_sparse.toml", "VF global, traces", 30, 10),
         ("beyond_navigate_sparse.toml", "Actor-critic", 30, 10),
-        ("beyond_navigate_sparse.toml", "REINFORCE, Monte Carlo returns", 30, 1),
+        ("beyond_navigate_sparse.toml", "REINFORCE, Monte Carlo returns", 30, 10),
         ("beyond_cartpole.toml", "VF global (gamma 0)", 2, 1), ("beyond_cartpole.toml", "VF global, traces", 2, 1),
         ("beyond_cartpole.toml", "Actor-critic", 2, 1),
         ("beyond_cartpole.toml", "REINFORCE, Monte Carlo returns", 2, 1))

@@ -113,7 +113,7 @@ def test_same_results_whatever_the_worker_count(tmp_path):
     (dict(domain="navigate", task="default_sparse", runs=4, episodes=8, seed=3, task_kwargs={"max_steps": 40},
           methods=[{"learner": "vf_global", "alpha": 0.01, "beta": 5.0, "gamma": 0.9, "lambda": 0.8},
                    {"learner": "vf_local", "alpha": 0.01, "epsilon": 0.2, "gamma": 0.98, "lambda": 0.5},
-                   {"learner": "actor_critic"}]), [0, 1, 2]),
+                   {"learner": "actor_critic"}, {"learner": "reinforce_mc", "gamma": 0.9}]), [0, 1, 2, 3]),
 ], ids=["reach-binary", "complex_bit", "navigate", "navigate-traces"])
 def test_runs_in_lockstep_give_the_files_of_runs_one_by_one(tmp_path, data, together):
     """A method's runs stepped together (one batch of arms, the learners' weights on a run axis):

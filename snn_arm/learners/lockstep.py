@@ -9,7 +9,7 @@ operations in the same order as the learner's own ``act``/``observe`` do: the ru
 the runs one by one (the golden test and tests/test_runner.py guard it).
 
 Supported: ``vf_global`` and ``vf_local`` (one-step, or with traces: ``learners.traces``),
-``reinforce`` and ``actor_critic``, without a hidden layer, softmax or epsilon-greedy
+``reinforce``, ``reinforce_mc`` and ``actor_critic``, without a hidden layer, softmax or epsilon-greedy
 (``supports``); any other learner runs alone, as before. Eligibility traces are dense here, an array
 of the weights' shape per run (``RunTraces``), decayed, dropped below ``traces.TRACE_FLOOR`` and
 applied only where a run's own sparse traces would be non-zero, so each weight gets the same sums.
@@ -24,9 +24,10 @@ from snn_arm.learners import traces
 from snn_arm.learners.activation import Softmax
 from snn_arm.learners.actor_critic import ActorCritic
 from snn_arm.learners.hebbian import Reinforce, VFGlobal, VFLocal
+from snn_arm.learners.reinforce_mc import ReinforceMC, learn_episode
 
 # The learner classes of the entry points, by exact class (a subclass may change what a decision does).
-RULES = (traces.VFGlobal, traces.VFLocal, Reinforce, ActorCritic)
+RULES = (traces.VFGlobal, traces.VFLocal, Reinforce, ActorCritic, ReinforceMC)
 
 
 def supports(learner) -> bool:
@@ -48,6 +49,8 @@ def group(learners) -> "Lockstep":
         raise ValueError("a lockstep group takes learners of one supported rule with the same settings")
     if type(learners[0]) is ActorCritic:
         return ActorCriticLockstep(learners)
+    if type(learners[0]) is ReinforceMC:
+        return ReinforceMCLockstep(learners)
     return TracedVFLockstep(learners) if getattr(learners[0], "gamma", 0) > 0 else Lockstep(learners)
 
 
@@ -284,3 +287,28 @@ class ActorCriticLockstep(Lockstep):
             s = self.network.states({k: v[cut] for k, v in next_observations.items()})
             delta[cut] += self.gamma * self._value(runs[cut], s)
         self._keep_or_learn(delta, np.asarray(last, bool))
+
+
+class ReinforceMCLockstep(Lockstep):
+    """``reinforce_mc.ReinforceMC``: each run's episode remembered, and learnt at its own end."""
+
+    def __init__(self, learners):
+        super().__init__(learners)
+        self._episodes = [[] for _ in learners]  # (s, a - rho) per step of each run's episode
+        self._rewards = [[] for _ in learners]
+
+    def act(self, runs, observations):
+        action = super().act(runs, observations)
+        a_minus_rho = -self._rho.reshape(len(runs), -1)
+        a_minus_rho[np.arange(len(runs))[:, None], self._a] += 1.0
+        for i, s, x in zip(runs.tolist(), self._s, a_minus_rho):
+            self._episodes[i].append((s, x))
+        return action
+
+    def observe(self, rewards, last=None, next_observations=None, cut=None) -> None:
+        """The rewards kept; a run whose episode ended learns from its returns (no bootstrap: Monte Carlo)."""
+        for i, reward, ended in zip(self.runs.tolist(), rewards, np.asarray(last, bool).tolist()):
+            self._rewards[i].append(reward)
+            if ended:
+                learn_episode(self.theta[i], self._episodes[i], self._rewards[i], self.alpha, self.gamma)
+                self._episodes[i], self._rewards[i] = [], []

@@ -60,8 +60,14 @@ class ReinforceMC:
         self._rewards.append(reward)
         if not last:
             return
-        G = 0.0
-        for (s, a_minus_rho), r in zip(reversed(self._episode), reversed(self._rewards)):
-            G = r + self.gamma * G
-            self.network.theta[s] += self.alpha * G * a_minus_rho
+        learn_episode(self.network.theta, self._episode, self._rewards, self.alpha, self.gamma)
         self._episode, self._rewards = [], []
+
+
+def learn_episode(theta, episode, rewards, alpha: float, gamma: float) -> None:
+    """dtheta_ij = alpha sum_t G_t s_i(t) (a_j(t) - rho_j(t)) for an episode's (s, a - rho) steps and
+    rewards, the returns summed from its end."""
+    G = 0.0
+    for (s, a_minus_rho), r in zip(reversed(episode), reversed(rewards)):
+        G = r + gamma * G
+        theta[s] += alpha * G * a_minus_rho
