@@ -144,12 +144,20 @@ class Lockstep:
     def act(self, runs: np.ndarray, observations: dict) -> np.ndarray:
         """The actions (len(runs), action bits) of the group's runs ``runs`` (indices into the
         group) for their observations (each entry stacked, one row per run of ``runs``)."""
-        network = self.network
-        s = network.states(observations)                                # (R, k) active state neurons
+        return self._decide(runs, self.network.states(observations))  # (R, k) active state neurons
+
+    def _decide(self, runs, s):
+        """The actions of the runs whose active state neurons are ``s``; their activity kept for ``observe``."""
         u = self._potentials(runs, s)
         winners, rho = self._choose(runs, u)
         self.runs, self._s, self._a, self._u, self._rho = runs, s, self._firsts + winners, u, rho
-        return (winners + network.action_low).astype(network.action_dtype)
+        return (winners + self.network.action_low).astype(self.network.action_dtype)
+
+    def _a_minus_rho(self):
+        """a_j - rho_j of each acting run's last decision (softmax): eq. 4.3's factor."""
+        a_minus_rho = -self._rho.reshape(len(self.runs), -1)
+        a_minus_rho[np.arange(len(self.runs))[:, None], self._a] += 1.0
+        return a_minus_rho
 
     def observe(self, rewards: np.ndarray, last=None, next_observations=None, cut=None) -> None:
         """Each acting run's update from its reward (one per run of ``act``). The subclasses with
@@ -159,9 +167,7 @@ class Lockstep:
         u = self._u.reshape(len(runs), -1)
         rows = np.arange(len(runs))[:, None]
         if issubclass(self.rule, Reinforce):
-            a_minus_rho = -self._rho.reshape(len(runs), -1)
-            a_minus_rho[rows, a] += 1.0
-            self.theta[runs[:, None], s] += (alpha * a_minus_rho * rewards[:, None])[:, None, :]
+            self.theta[runs[:, None], s] += (alpha * self._a_minus_rho() * rewards[:, None])[:, None, :]
             return
         if issubclass(self.rule, VFGlobal):
             delta = (alpha * (rewards - u[rows, a].sum(axis=1)))[:, None, None]
@@ -169,6 +175,16 @@ class Lockstep:
             assert issubclass(self.rule, VFLocal)
             delta = (alpha * (rewards[:, None] - u[rows, a]))[:, None, :]
         self.theta[runs[:, None, None], s[:, :, None], a[:, None, :]] += delta
+
+
+class _TDLockstep(Lockstep):
+    """The learners whose TD error waits for the next decision's value (``traces.learn_or_keep``):
+    ``_traces`` (their ``RunTraces``) and ``_learn`` are the subclass's."""
+
+    def __init__(self, learners, pending_shape=()):
+        super().__init__(learners)
+        self._waiting = np.zeros(len(learners), bool)  # a delta kept for gamma Q(s') (none at an episode boundary)
+        self._pending = np.zeros((len(learners), *pending_shape))
 
     def _cut(self, cut):
         return np.flatnonzero(cut) if cut is not None and self.gamma > 0 else np.empty(0, np.intp)
@@ -186,16 +202,14 @@ class Lockstep:
             t.clear(runs[last])
 
 
-class TracedVFLockstep(Lockstep):
+class TracedVFLockstep(_TDLockstep):
     """``traces.VFGlobal``/``VFLocal`` at gamma > 0: SARSA(lambda) on the distributed Q."""
 
     def __init__(self, learners):
-        super().__init__(learners)
-        network, n = self.network, len(learners)
-        self.traces = RunTraces(n, network.n_state, network.n_action)
+        network = learners[0].network  # VF local: a delta per action population
+        super().__init__(learners, (network.n_populations,) if isinstance(learners[0], VFLocal) else ())
+        self.traces = RunTraces(len(learners), network.n_state, network.n_action)
         self._traces = (self.traces,)
-        self._waiting = np.zeros(n, bool)  # r - Q(s, a) kept for gamma Q(s', a'), none at an episode boundary
-        self._pending = np.zeros((n, network.n_populations) if issubclass(self.rule, VFLocal) else n)
 
     def act(self, runs, observations):
         action = super().act(runs, observations)
@@ -235,7 +249,7 @@ class TracedVFLockstep(Lockstep):
         self._keep_or_learn(delta, np.asarray(last, bool))
 
 
-class ActorCriticLockstep(Lockstep):
+class ActorCriticLockstep(_TDLockstep):
     """``actor_critic.ActorCritic``: each run's critic weights also views into one array."""
 
     def __init__(self, learners):
@@ -248,7 +262,6 @@ class ActorCriticLockstep(Lockstep):
         self.critic_traces = RunTraces(n, network.n_state, 1)
         self.actor_traces = RunTraces(n, network.n_state, network.n_action)
         self._traces = (self.critic_traces, self.actor_traces)
-        self._waiting, self._pending = np.zeros(n, bool), np.zeros(n)  # r - V(s), waiting for gamma V(s')
 
     def _value(self, runs, s):
         """V(s) = sum_i s_i w_i of each run."""
@@ -259,24 +272,18 @@ class ActorCriticLockstep(Lockstep):
         self.actor_traces.apply(self.theta, runs, (self.alpha * delta)[:, None])
 
     def act(self, runs, observations):
-        network = self.network
-        s = network.states(observations)
+        s = self.network.states(observations)
         waiting = np.flatnonzero(self._waiting[runs])
         if waiting.size:  # delta + gamma V(s) learnt before this decision's potentials
             self._learn(runs[waiting], self._pending[runs[waiting]] + self.gamma * self._value(runs[waiting],
                                                                                                  s[waiting]))
-        u = self._potentials(runs, s)
-        winners, rho = self._choose(runs, u)
-        a = self._firsts + winners
-        a_minus_rho = -rho.reshape(len(runs), -1)
-        a_minus_rho[np.arange(len(runs))[:, None], a] += 1.0
+        action = self._decide(runs, s)
         decay = self.gamma * self.lam
         self.critic_traces.decay(runs, decay)
         self.critic_traces.replace(runs, s, np.zeros((len(runs), 1), np.intp))
         self.actor_traces.decay(runs, decay)
-        self.actor_traces.accumulate(runs, s, a_minus_rho)
-        self.runs, self._s = runs, s
-        return (winners + network.action_low).astype(network.action_dtype)
+        self.actor_traces.accumulate(runs, s, self._a_minus_rho())
+        return action
 
     def observe(self, rewards, last=None, next_observations=None, cut=None) -> None:
         """delta = r - V(s), plus gamma V(s') where cut off."""
@@ -299,9 +306,7 @@ class ReinforceMCLockstep(Lockstep):
 
     def act(self, runs, observations):
         action = super().act(runs, observations)
-        a_minus_rho = -self._rho.reshape(len(runs), -1)
-        a_minus_rho[np.arange(len(runs))[:, None], self._a] += 1.0
-        for i, s, x in zip(runs.tolist(), self._s, a_minus_rho):
+        for i, s, x in zip(runs.tolist(), self._s, self._a_minus_rho()):
             self._episodes[i].append((s, x))
         return action
 
