@@ -83,22 +83,30 @@ def test_physics_reward_and_time_limit_are_dm_controls(domain, task):
         assert a.last() and n == 1000  # dm_control's time limit: 10 s / 0.01 s, 20 s / 0.02 s
 
 
-def test_repeat_holds_a_decision_and_sums_dm_controls_rewards():
-    ours = suite.load("cartpole", "swingup", task_kwargs={"random": 1, "repeat": 4})
+@pytest.mark.parametrize("repeat, decisions", [(4, 250), (3, 334)])  # 1000 control steps: 333 x 3 + 1
+def test_repeat_holds_a_decision_and_sums_dm_controls_rewards(repeat, decisions):
+    ours = suite.load("cartpole", "swingup", task_kwargs={"random": 1, "repeat": repeat})
     theirs = dm_suite.load("cartpole", "swingup", task_kwargs={"random": 1})
     ours.reset(), theirs.reset()
     rng = np.random.default_rng(2)
-    decisions, total, expected = 0, 0.0, 0.0
+    n, total, expected = 0, 0.0, 0.0
     while True:
         bits = rng.integers(0, 2, 4).astype(np.int8)
         step = ours.step(bits)
-        rewards = [theirs.step(np.array([-1 + 2 * bits.sum() / 4])).reward for _ in range(4)]
-        assert step.reward == pytest.approx(sum(rewards), abs=1e-12)
-        decisions, total, expected = decisions + 1, total + step.reward, expected + sum(rewards)
+        held = []
+        while len(held) < repeat and not (held and held[-1].last()):
+            held.append(theirs.step(np.array([-1 + 2 * bits.sum() / 4])))
+        assert step.reward == pytest.approx(sum(s.reward for s in held), abs=1e-12)
+        # The decision's observation and end are those of its last control step.
+        assert step.step_type == held[-1].step_type and step.discount == held[-1].discount
+        assert np.array_equal(step.observation["position"], held[-1].observation["position"])
+        assert np.array_equal(step.observation["velocity"], held[-1].observation["velocity"])
+        n, total, expected = n + 1, total + step.reward, expected + sum(s.reward for s in held)
         if step.last():
             break
-    assert decisions == 250 and total == pytest.approx(expected)
+    assert n == decisions and total == pytest.approx(expected)
     assert np.array_equal(ours.physics.data.qpos, theirs.physics.data.qpos)
+    assert ours.step(bits).first()  # stepping a finished episode resets it, as dm_control does
 
 
 def test_any_dm_control_task_with_one_actuator_works_through_the_wrapper():

@@ -38,6 +38,7 @@ import collections
 import importlib
 import inspect
 
+import dm_env
 import numpy as np
 from dm_control.rl import control
 from dm_control.suite import base
@@ -105,16 +106,27 @@ class Environment(control.Environment):
         self.repeat = repeat
 
     def step(self, action):
-        step = super().step(action)
-        if step.first():  # stepping a finished (or fresh) episode resets it, as dm_control does
-            return step
-        reward = step.reward
-        for _ in range(self.repeat - 1):
-            if step.last():
+        """dm_control's ``step`` ``repeat`` times, up to the episode's end, observing only the last
+        control step (the held steps' observations are never seen: a quarter of a step's time)."""
+        if self._reset_next_step:  # stepping a finished (or fresh) episode resets it, as dm_control does
+            return self.reset()
+        physics, task, reward = self._physics, self._task, 0.0
+        for _ in range(self.repeat):
+            task.before_step(action, physics)
+            physics.step(self._n_sub_steps)
+            task.after_step(physics)
+            reward += task.get_reward(physics)
+            self._step_count += 1
+            discount = 1.0 if self._step_count >= self._step_limit else task.get_termination(physics)
+            if discount is not None:
                 break
-            step = super().step(action)
-            reward += step.reward
-        return step._replace(reward=reward)
+        observation = task.get_observation(physics)
+        if self._flat_observation:
+            observation = control.flatten_observation(observation)
+        if discount is None:
+            return dm_env.TimeStep(dm_env.StepType.MID, reward, 1.0, observation)
+        self._reset_next_step = True
+        return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount, observation)
 
 
 # As many partial actions as the largest arm's (model.MAX_LINKS joints, two bits each): the network's
