@@ -277,7 +277,8 @@ def test_a_broken_gl_backend_stops_only_rendering(tmp_path, backend):
                               timeout=120)
         assert done.returncode == 0, done.stderr
     tests = pathlib.Path(__file__).parent
-    done = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", str(tests)], env=env,
-                          capture_output=True, text=True, timeout=300)
+    # --assert=plain: collecting needs no assertion rewriting (a quarter of the collection's time)
+    done = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "--assert=plain", str(tests)],
+                          env=env, capture_output=True, text=True, timeout=300)
     summary = done.stdout.strip().splitlines()[-1]
     assert done.returncode == 0 and re.fullmatch(r"\d+ tests collected in .*", summary), done.stdout[-2000:]
