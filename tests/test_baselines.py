@@ -45,3 +45,40 @@ def test_every_baselines_spec_poses_the_task_of_the_spec_it_sits_beside():
         assert {k: getattr(ours, k) for k in same} == {k: getattr(theirs, k) for k in same}, name
         assert ours.runs >= (10 if suite.score(ours.domain) == "return" else 30), name
         assert [m.learner for m in ours.methods] == ["ppo", "a2c"], name
+
+
+def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_path):
+    """A target the report's methods miss, on a spec a baselines spec sits beside: the learning rules are
+    the limit when a deep-RL method's mean return meets the same target (900 on cart-pole balance), else
+    the task as posed is; not compared while its baselines have not run; met targets and specs with no
+    baselines beside them get no row."""
+    import json
+
+    from snn_arm.report import baselines
+
+    def claim(spec, verdict):
+        return {"claim": f"{spec}: Target", "verdict": verdict, "evidence": "best method M 1.0 [0.5, 1.5]",
+                "spec": spec}
+
+    report = [claim("beyond_cartpole", "**missed**"), claim("beyond_pendulum", "**missed**"),
+              claim("beyond_cartpole_swingup", "**missed**"), claim("beyond_navigate_sparse", "**met**"),
+              claim("beyond_maze_arm", "**not reached**")]
+    (tmp_path / "verdicts.json").write_text(json.dumps({"delayed": {"label": "", "claims": report}}))
+    # PPO 926.7 on balance (>= 900: solved), its A2C and both on pendulum far below their targets.
+    returns = {"baselines_cartpole_balance": {"PPO": [950.0, 920.0, 910.0], "A2C": [100.0, 200.0, 300.0]},
+               "baselines_pendulum_swingup": {"PPO": [10.0, 20.0, 30.0], "A2C": [5.0, 5.0, 5.0]}}
+    for name, methods in returns.items():
+        spec = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True, runs=3)
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps({"spec": spec.to_dict(), "methods": {
+            method: {"learner": method.lower(), "last5_return_per_run": r} for method, r in methods.items()}}))
+    rows = {r["spec"]: r for r in baselines.target_claims(tmp_path)}
+    assert set(rows) == {"baselines_cartpole_balance", "baselines_pendulum_swingup", "baselines_cartpole_swingup"}
+    assert rows["baselines_cartpole_balance"]["verdict"] == "**the learning rules are the limit**"
+    assert rows["baselines_cartpole_balance"]["evidence"].endswith("PPO solves it")
+    assert "PPO 926.667 [" in rows["baselines_cartpole_balance"]["evidence"]
+    assert rows["baselines_pendulum_swingup"]["verdict"] == "**the task as posed is the limit**"
+    assert "neither solves it" in rows["baselines_pendulum_swingup"]["evidence"]
+    assert rows["baselines_cartpole_swingup"]["verdict"] == "**not compared**"
+    assert "beyond_cartpole: Target (missed by the report's methods: best method M" in \
+        rows["baselines_cartpole_balance"]["claim"]

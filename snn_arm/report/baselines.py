@@ -45,6 +45,7 @@ BESIDE = {
     "baselines_pendulum_swingup": "beyond_pendulum",
 }
 SOLVED_HITS = 0.9  # reach and navigate/default: solved at a mean sampled hit rate >= this over the last 5 %
+MISSED = ("**missed**", "**not reached**")  # the report's verdicts of a target its methods miss
 
 RULES = f"""\
 - Each baselines spec is compared with the spec it sits beside ({", ".join(f"`{b}`" for b in BESIDE.values())}),
@@ -60,6 +61,10 @@ RULES = f"""\
   when >= {delayed.NAVIGATE_RUNS:.0%} of the runs hit in >= {delayed.NAVIGATE_HITS:.0%} of their last 5 %;
   the maze at a mean hit rate >= {delayed.MAZE_HITS:.0%}; reach and navigate/default at a mean sampled hit rate
   >= {SOLVED_HITS:.0%} over the last 5 %.
+- *The report's missed targets*: each target of REPORT.md (its `verdicts.json`) that the report's methods miss, on a
+  spec a baselines spec sits beside: *the learning rules are the limit* when a deep-RL method solves the task by the
+  rule above (the report's own target rule on dm_control's tasks and the maze), else *the task as posed is the
+  limit* (as far as these baselines, at their spec's hyperparameters, show).
 """
 
 
@@ -162,6 +167,54 @@ def claims(out, specs) -> list[dict]:
     return rows
 
 
+def _fmt(key: str, m: dict) -> str:
+    """A method's metric over its runs: mean and 95 % bootstrap interval."""
+    ci = stats.bootstrap_ci(m[key])
+    return stats.fmt_ci(*ci, percent=True) if "hit_rate" in key else stats.fmt_ci(*ci, digits=3)
+
+
+def target_claims(out) -> list[dict]:
+    """The report's targets the SNN rules miss (its ``verdicts.json``), each whose spec a baselines spec
+    sits beside: does deep RL, through the same bins and bits at the same budget, solve the task? If it
+    does, the learning rules are the limit; if not, the task as posed is, as far as these baselines show."""
+    path = pathlib.Path(out) / "verdicts.json"
+    if not path.exists():
+        return []
+    baselines_of = {beside: name for name, beside in BESIDE.items()}
+    rows = []
+    for part in files.read_json(path, "verdicts file").values():
+        for c in part["claims"]:
+            name = baselines_of.get(c.get("spec"))
+            if name is None or c["verdict"] not in MISSED:
+                continue
+            row = {"claim": f"{c['claim']} ({c['verdict'].strip('*')} by the report's methods: {c['evidence']})",
+                   "spec": name}
+            ours = _summary(out, name)
+            if ours is None:
+                rows.append({**row, "verdict": "**not compared**",
+                             "evidence": f"`{name}` not run yet: snn-arm run tasks/{name}.toml"})
+                continue
+            spec = results_lib.summary_spec(pathlib.Path(out) / name)
+            key, _ = metric(spec)
+            deep = {method: m for method, m in ours["methods"].items() if plugins.family(m["learner"]) == DEEP}
+            solvers = [method for method, m in deep.items() if solved(spec, m)]
+            said = ", ".join(f"{method} {_fmt(key, m)}" for method, m in deep.items())
+            rows.append({**row, "verdict": "**the learning rules are the limit**" if solvers
+                         else "**the task as posed is the limit**",
+                         "evidence": f"deep RL on the same task, bins, bits and budget (`{name}`, {spec.runs} runs x "
+                                     f"{spec.episodes} episodes), {_metric_name(key)} over the last 5 %: {said}; "
+                                     + (f"{', '.join(solvers)} solves it" if solvers else
+                                        "neither solves it (at the hyperparameters of the spec)")})
+    return rows
+
+
+def target_section(rows) -> list[str]:
+    if not rows:
+        return []
+    return (["### The report's missed targets: is the task as posed the limit?", ""]
+            + [f"- {r['claim']} — {r['verdict']}: {r['evidence']}" for r in rows] + [""])
+
+
 def section(out, specs, rows) -> list[str]:
     lines = ["### Deep RL beside the spiking network", ""]
     for spec, name, beside, ours, theirs in _pairs(out, specs):
@@ -172,9 +225,7 @@ def section(out, specs, rows) -> list[str]:
                   "|---|---|---|---|---|"]
         for s, summary in ((spec, ours), (beside, theirs)):
             for method, m in (summary or {"methods": {}})["methods"].items():
-                ci = stats.bootstrap_ci(m[key])
-                fmt = stats.fmt_ci(*ci, percent=True) if "hit_rate" in key else stats.fmt_ci(*ci, digits=3)
-                lines.append(f"| {method} | {plugins.family(m['learner'])} | {s.name} | {fmt} | "
+                lines.append(f"| {method} | {plugins.family(m['learner'])} | {s.name} | {_fmt(key, m)} | "
                              f"{'yes' if solved(s, m) else 'no'} |")
         lines += [""] + [f"- {r['claim'].split(': ', 1)[1]} — {r['verdict']}: {r['evidence']}"
                          for r in rows if r["spec"] == spec.name] + [""]
@@ -224,12 +275,12 @@ def write(out, tasks_dir="tasks") -> pathlib.Path:
     specs = [results_lib.summary_spec(out / n) for n in names if (out / n / "results.json").exists()]
     if not specs:
         raise FileNotFoundError(f"no results in {out} of any baselines spec ({tasks_dir}/{SPEC_GLOB})")
-    rows, label = claims(out, specs), _label(specs, tasks_dir)
-    lines = [f"# {TITLE}", "", f"> {label}", ""] + section(out, specs, rows)
+    rows, targets, label = claims(out, specs), target_claims(out), _label(specs, tasks_dir)
+    lines = [f"# {TITLE}", "", f"> {label}", ""] + target_section(targets) + section(out, specs, rows)
     for spec in specs:
         pngs = sorted((out / spec.name).glob("figures/*.png"), key=lambda p: (p.stem != "versus_snn", p.stem))
         lines += [f"![{png.stem}]({png.relative_to(out).as_posix()})" for png in pngs] + [""]
-    files.write_json(out / VERDICTS, {"label": label, "claims": rows}, indent=1)
+    files.write_json(out / VERDICTS, {"label": label, "claims": rows + targets}, indent=1)
     path = out / PAGE
     files.atomic_write(path, lambda f: f.write("\n".join(lines).encode()))
     return path
