@@ -67,12 +67,14 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
     # PPO 926.7 on balance (>= 900: solved), its A2C and both on pendulum far below their targets.
     returns = {"baselines_cartpole_balance": {"PPO": [950.0, 920.0, 910.0], "A2C": [100.0, 200.0, 300.0]},
                "baselines_pendulum_swingup": {"PPO": [10.0, 20.0, 30.0], "A2C": [5.0, 5.0, 5.0]}}
+    specs = []
     for name, methods in returns.items():
         spec = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True, runs=3)
+        specs.append(spec)
         (tmp_path / name).mkdir()
         (tmp_path / name / "results.json").write_text(json.dumps({"spec": spec.to_dict(), "methods": {
             method: {"learner": method.lower(), "last5_return_per_run": r} for method, r in methods.items()}}))
-    rows = {r["spec"]: r for r in baselines.target_claims(tmp_path)}
+    rows = {r["spec"]: r for r in baselines.target_claims(tmp_path, specs)}
     assert set(rows) == {"baselines_cartpole_balance", "baselines_pendulum_swingup", "baselines_cartpole_swingup"}
     assert rows["baselines_cartpole_balance"]["verdict"] == "**the learning rules are the limit**"
     assert rows["baselines_cartpole_balance"]["evidence"].endswith("PPO solves it")

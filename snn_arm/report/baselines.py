@@ -173,14 +173,16 @@ def _fmt(key: str, m: dict) -> str:
     return stats.fmt_ci(*ci, percent=True) if "hit_rate" in key else stats.fmt_ci(*ci, digits=3)
 
 
-def target_claims(out) -> list[dict]:
+def target_claims(out, specs) -> list[dict]:
     """The report's targets the SNN rules miss (its ``verdicts.json``), each whose spec a baselines spec
-    sits beside: does deep RL, through the same bins and bits at the same budget, solve the task? If it
-    does, the learning rules are the limit; if not, the task as posed is, as far as these baselines show."""
+    sits beside (``specs``: the baselines specs with a summary in ``out``, as ``write`` read them): does
+    deep RL, through the same bins and bits at the same budget, solve the task? If it does, the learning
+    rules are the limit; if not, the task as posed is, as far as these baselines show."""
     path = pathlib.Path(out) / "verdicts.json"
     if not path.exists():
         return []
     baselines_of = {beside: name for name, beside in BESIDE.items()}
+    run = {spec.name: spec for spec in specs}
     rows = []
     for part in files.read_json(path, "verdicts file").values():
         for c in part["claims"]:
@@ -189,12 +191,11 @@ def target_claims(out) -> list[dict]:
                 continue
             row = {"claim": f"{c['claim']} ({c['verdict'].strip('*')} by the report's methods: {c['evidence']})",
                    "spec": name}
-            ours = _summary(out, name)
-            if ours is None:
+            if name not in run:
                 rows.append({**row, "verdict": "**not compared**",
                              "evidence": f"`{name}` not run yet: snn-arm run tasks/{name}.toml"})
                 continue
-            spec = results_lib.summary_spec(pathlib.Path(out) / name)
+            spec, ours = run[name], _summary(out, name)
             key, _ = metric(spec)
             deep = {method: m for method, m in ours["methods"].items() if plugins.family(m["learner"]) == DEEP}
             solvers = [method for method, m in deep.items() if solved(spec, m)]
@@ -275,7 +276,7 @@ def write(out, tasks_dir="tasks") -> pathlib.Path:
     specs = [results_lib.summary_spec(out / n) for n in names if (out / n / "results.json").exists()]
     if not specs:
         raise FileNotFoundError(f"no results in {out} of any baselines spec ({tasks_dir}/{SPEC_GLOB})")
-    rows, targets, label = claims(out, specs), target_claims(out), _label(specs, tasks_dir)
+    rows, targets, label = claims(out, specs), target_claims(out, specs), _label(specs, tasks_dir)
     lines = [f"# {TITLE}", "", f"> {label}", ""] + target_section(targets) + section(out, specs, rows)
     for spec in specs:
         pngs = sorted((out / spec.name).glob("figures/*.png"), key=lambda p: (p.stem != "versus_snn", p.stem))
