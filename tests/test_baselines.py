@@ -60,22 +60,48 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
         return {"claim": f"{spec}: Target", "verdict": verdict, "evidence": "best method M 1.0 [0.5, 1.5]",
                 "spec": spec}
 
+    def method_row(group, spec, method, verdict):  # the beyond_xor part: one row per method, no spec field
+        return {"group": group, "claim": f"`{spec}` (task, 20 state bits), {method}", "verdict": verdict,
+                "evidence": "runs with sampled hits >= 90%: 1/3 runs"}
+
     report = [claim("beyond_cartpole", "**missed**"), claim("beyond_pendulum", "**missed**"),
               claim("beyond_cartpole_swingup", "**missed**"), claim("beyond_navigate_sparse", "**met**"),
               claim("beyond_maze_arm", "**not reached**")]
-    (tmp_path / "verdicts.json").write_text(json.dumps({"delayed": {"label": "", "claims": report}}))
-    # PPO 926.7 on balance (>= 900: solved), its A2C and both on pendulum far below their targets.
-    returns = {"baselines_cartpole_balance": {"PPO": [950.0, 920.0, 910.0], "A2C": [100.0, 200.0, 300.0]},
-               "baselines_pendulum_swingup": {"PPO": [10.0, 20.0, 30.0], "A2C": [5.0, 5.0, 5.0]}}
+    hidden, exploration = "Hidden layer", "Exploration"
+    beyond = [method_row(hidden, "beyond_parity_hidden", "two layers", "-"),  # the comparison: no verdict
+              method_row(hidden, "beyond_parity_hidden", "hidden 16", "**not met** by 20 points"),
+              method_row(exploration, "beyond_constant_exploration_complex", "thesis", "**not met** by 9 points"),
+              method_row(exploration, "beyond_constant_exploration_complex", "schedule", "**met**"),  # met: no row
+              method_row(exploration, "beyond_constant_exploration", "thesis", "**not met** by 87 points"),
+              method_row(exploration, "beyond_constant_exploration", "schedule", "**not met** by 13 points")]
+    (tmp_path / "verdicts.json").write_text(json.dumps({"delayed": {"label": "", "claims": report},
+                                                        "beyond_xor": {"label": "", "claims": beyond}}))
+    # PPO 926.7 on balance (>= 900: solved), its A2C and both on pendulum far below their targets; no hits
+    # on parity; PPO hits in 95 % on reach/constant (solved: >= 90 %), so the exploration target is the rules'.
+    results = {"baselines_cartpole_balance": {"PPO": [950.0, 920.0, 910.0], "A2C": [100.0, 200.0, 300.0]},
+               "baselines_pendulum_swingup": {"PPO": [10.0, 20.0, 30.0], "A2C": [5.0, 5.0, 5.0]},
+               "baselines_reach_complex_parity": {"PPO": [0.0, 0.0, 0.1], "A2C": [0.0, 0.0, 0.0]},
+               "baselines_reach_constant": {"PPO": [0.95, 0.95, 0.95], "A2C": [0.0, 0.5, 0.0]}}
     specs = []
-    for name, methods in returns.items():
+    for name, methods in results.items():
         spec = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True, runs=3)
         specs.append(spec)
+        key = "last5_return_per_run" if name.startswith(("baselines_cartpole", "baselines_pendulum")) else \
+            "last5_hit_rate_per_run"
         (tmp_path / name).mkdir()
         (tmp_path / name / "results.json").write_text(json.dumps({"spec": spec.to_dict(), "methods": {
-            method: {"learner": method.lower(), "last5_return_per_run": r} for method, r in methods.items()}}))
+            method: {"learner": method.lower(), key: r, "last5_final_distance_per_run": [1.0, 2.0, 3.0]}
+            for method, r in methods.items()}}))
     rows = {r["spec"]: r for r in baselines.target_claims(tmp_path, specs)}
-    assert set(rows) == {"baselines_cartpole_balance", "baselines_pendulum_swingup", "baselines_cartpole_swingup"}
+    assert set(rows) == {"baselines_cartpole_balance", "baselines_pendulum_swingup", "baselines_cartpole_swingup",
+                         "baselines_reach_complex_parity", "baselines_reach_constant"}
+    assert rows["baselines_reach_complex_parity"]["verdict"] == "**the task as posed is the limit**"
+    assert rows["baselines_reach_complex_parity"]["claim"].startswith(
+        "Hidden layer: `beyond_parity_hidden` (not met by its method")
+    assert rows["baselines_reach_constant"]["verdict"] == "**the learning rules are the limit**"
+    assert "not met by any of its 2 methods" in rows["baselines_reach_constant"]["claim"]
+    assert "at a larger budget" in rows["baselines_reach_constant"]["evidence"]
+    assert "at the same budget" in rows["baselines_cartpole_balance"]["evidence"]
     assert rows["baselines_cartpole_balance"]["verdict"] == "**the learning rules are the limit**"
     assert rows["baselines_cartpole_balance"]["evidence"].endswith("PPO solves it")
     assert "PPO 926.667 [" in rows["baselines_cartpole_balance"]["evidence"]

@@ -46,6 +46,11 @@ BESIDE = {
 }
 SOLVED_HITS = 0.9  # reach and navigate/default: solved at a mean sampled hit rate >= this over the last 5 %
 MISSED = ("**missed**", "**not reached**")  # the report's verdicts of a target its methods miss
+NOT_MET = "**not met**"  # the beyond_xor part's verdict of one method on a target (its methods' rows)
+# Report targets on a spec no baselines spec sits beside, whose task one does at a larger budget: the
+# exploration targets (5 000 episodes) beside the constant reach tasks' baselines (25 000 and 50 000).
+ALSO_BESIDE = {"beyond_constant_exploration": "baselines_reach_constant",
+               "beyond_constant_exploration_complex": "baselines_reach_complex_constant"}
 
 RULES = f"""\
 - Each baselines spec is compared with the spec it sits beside ({", ".join(f"`{b}`" for b in BESIDE.values())}),
@@ -61,10 +66,12 @@ RULES = f"""\
   when >= {delayed.NAVIGATE_RUNS:.0%} of the runs hit in >= {delayed.NAVIGATE_HITS:.0%} of their last 5 %;
   the maze at a mean hit rate >= {delayed.MAZE_HITS:.0%}; reach and navigate/default at a mean sampled hit rate
   >= {SOLVED_HITS:.0%} over the last 5 %.
-- *The report's missed targets*: each target of REPORT.md (its `verdicts.json`) that the report's methods miss, on a
-  spec a baselines spec sits beside: *the learning rules are the limit* when a deep-RL method solves the task by the
-  rule above (the report's own target rule on dm_control's tasks and the maze), else *the task as posed is the
-  limit* (as far as these baselines, at their spec's hyperparameters, show).
+- *The report's missed targets*: each target of REPORT.md (its `verdicts.json`) that the report's methods miss (a
+  beyond-XOR target: that none of its methods meets), on a spec a baselines spec sits beside, or whose task one runs at
+  a larger budget ({", ".join(f"`{b}` beside `{t}`" for t, b in ALSO_BESIDE.items())}): *the learning rules are the
+  limit* when a deep-RL method solves the task by the rule above (the report's own target rule on dm_control's tasks
+  and the maze), else *the task as posed is the limit* (as far as these baselines, at their spec's hyperparameters,
+  show).
 """
 
 
@@ -173,6 +180,27 @@ def _fmt(key: str, m: dict) -> str:
     return stats.fmt_ci(*ci, percent=True) if "hit_rate" in key else stats.fmt_ci(*ci, digits=3)
 
 
+def _missed_targets(verdicts) -> list[tuple[str, str, str]]:
+    """(spec, claim, what the report says) per target of the report's ``verdicts.json`` its methods miss.
+    The delayed part judges a spec's target once, on its best method (``spec`` field); the beyond_xor part
+    judges every method and names the spec first, in backticks: its target is missed when no method meets it."""
+    missed, per_target = [], {}
+    for part in verdicts.values():
+        for c in part["claims"]:
+            if "spec" in c:
+                if c["verdict"] in MISSED:
+                    missed.append((c["spec"], c["claim"],
+                                   f"{c['verdict'].strip('*')} by the report's methods: {c['evidence']}"))
+            elif c["verdict"].startswith(("**met**", NOT_MET)):
+                spec = c["claim"].split("`")[1]
+                per_target.setdefault((c["group"], spec), []).append(c["verdict"].startswith(NOT_MET))
+    for (group, spec), misses in per_target.items():
+        if all(misses):
+            by = f"any of its {len(misses)} methods" if len(misses) > 1 else "its method"
+            missed.append((spec, f"{group}: `{spec}`", f"not met by {by} in REPORT.md"))
+    return missed
+
+
 def target_claims(out, specs) -> list[dict]:
     """The report's targets the SNN rules miss (its ``verdicts.json``), each whose spec a baselines spec
     sits beside (``specs``: the baselines specs with a summary in ``out``, as ``write`` read them): does
@@ -181,31 +209,30 @@ def target_claims(out, specs) -> list[dict]:
     path = pathlib.Path(out) / "verdicts.json"
     if not path.exists():
         return []
-    baselines_of = {beside: name for name, beside in BESIDE.items()}
+    baselines_of = {**{beside: name for name, beside in BESIDE.items()}, **ALSO_BESIDE}
     run = {spec.name: spec for spec in specs}
     rows = []
-    for part in files.read_json(path, "verdicts file").values():
-        for c in part["claims"]:
-            name = baselines_of.get(c.get("spec"))
-            if name is None or c["verdict"] not in MISSED:
-                continue
-            row = {"claim": f"{c['claim']} ({c['verdict'].strip('*')} by the report's methods: {c['evidence']})",
-                   "spec": name}
-            if name not in run:
-                rows.append({**row, "verdict": "**not compared**",
-                             "evidence": f"`{name}` not run yet: snn-arm run tasks/{name}.toml"})
-                continue
-            spec, ours = run[name], _summary(out, name)
-            key, _ = metric(spec)
-            deep = {method: m for method, m in ours["methods"].items() if plugins.family(m["learner"]) == DEEP}
-            solvers = [method for method, m in deep.items() if solved(spec, m)]
-            said = ", ".join(f"{method} {_fmt(key, m)}" for method, m in deep.items())
-            rows.append({**row, "verdict": "**the learning rules are the limit**" if solvers
-                         else "**the task as posed is the limit**",
-                         "evidence": f"deep RL on the same task, bins, bits and budget (`{name}`, {spec.runs} runs x "
-                                     f"{spec.episodes} episodes), {_metric_name(key)} over the last 5 %: {said}; "
-                                     + (f"{', '.join(solvers)} solves it" if solvers else
-                                        "neither solves it (at the hyperparameters of the spec)")})
+    for target, claim, said_there in _missed_targets(files.read_json(path, "verdicts file")):
+        name = baselines_of.get(target)
+        if name is None:
+            continue
+        row = {"claim": f"{claim} ({said_there})", "spec": name}
+        if name not in run:
+            rows.append({**row, "verdict": "**not compared**",
+                         "evidence": f"`{name}` not run yet: snn-arm run tasks/{name}.toml"})
+            continue
+        spec, ours = run[name], _summary(out, name)
+        key, _ = metric(spec)
+        deep = {method: m for method, m in ours["methods"].items() if plugins.family(m["learner"]) == DEEP}
+        solvers = [method for method, m in deep.items() if solved(spec, m)]
+        said = ", ".join(f"{method} {_fmt(key, m)}" for method, m in deep.items())
+        budget = "a larger budget" if target in ALSO_BESIDE else "the same budget"
+        rows.append({**row, "verdict": "**the learning rules are the limit**" if solvers
+                     else "**the task as posed is the limit**",
+                     "evidence": f"deep RL on the same task, bins and bits, at {budget} (`{name}`, {spec.runs} runs x "
+                                 f"{spec.episodes} episodes), {_metric_name(key)} over the last 5 %: {said}; "
+                                 + (f"{', '.join(solvers)} solves it" if solvers else
+                                    "neither solves it (at the hyperparameters of the spec)")})
     return rows
 
 
