@@ -45,6 +45,12 @@ def test_every_baselines_spec_poses_the_task_of_the_spec_it_sits_beside():
         assert {k: getattr(ours, k) for k in same} == {k: getattr(theirs, k) for k in same}, name
         assert ours.runs >= (10 if suite.score(ours.domain) == "return" else 30), name
         assert [m.learner for m in ours.methods] == ["ppo", "a2c"], name
+    # The report's targets judged by a baselines spec at a larger budget: the same task, more episodes.
+    for target, name in baselines.ALSO_BESIDE.items():
+        ours = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True)
+        theirs = spec_lib.load_spec(ROOT / "tasks" / f"{target}.toml", stored=True)
+        assert (ours.domain, ours.task, ours.task_kwargs) == (theirs.domain, theirs.task, theirs.task_kwargs), name
+        assert ours.episodes > theirs.episodes, name
 
 
 def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_path):
