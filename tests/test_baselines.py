@@ -103,9 +103,10 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
                          "baselines_reach_complex_parity", "baselines_reach_constant"}
     assert rows["baselines_reach_complex_parity"]["verdict"] == "**the task as posed is the limit**"
     assert rows["baselines_reach_complex_parity"]["claim"].startswith(
-        "Hidden layer: `beyond_parity_hidden` (not met by its method")
+        "Hidden layer: `beyond_parity_hidden` (not met by its method, hidden 16: runs with sampled hits")
     assert rows["baselines_reach_constant"]["verdict"] == "**the learning rules are the limit**"
-    assert "not met by any of its 2 methods" in rows["baselines_reach_constant"]["claim"]
+    assert "not met by any of its 2 methods; the closest, schedule: runs with sampled hits" in \
+        rows["baselines_reach_constant"]["claim"]  # 13 points short, not the thesis's 87
     assert "at a larger budget" in rows["baselines_reach_constant"]["evidence"]
     assert "at the same budget" in rows["baselines_cartpole_balance"]["evidence"]
     assert rows["baselines_cartpole_balance"]["verdict"] == "**the learning rules are the limit**"

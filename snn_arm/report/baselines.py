@@ -13,6 +13,7 @@ seeds being the spec's seed and r alone.
 from __future__ import annotations
 
 import pathlib
+import re
 
 import numpy as np
 
@@ -192,13 +193,19 @@ def _missed_targets(verdicts) -> list[tuple[str, str, str]]:
                     missed.append((c["spec"], c["claim"],
                                    f"{c['verdict'].strip('*')} by the report's methods: {c['evidence']}"))
             elif c["verdict"].startswith(("**met**", NOT_MET)):
-                spec = c["claim"].split("`")[1]
-                per_target.setdefault((c["group"], spec), []).append(c["verdict"].startswith(NOT_MET))
-    for (group, spec), misses in per_target.items():
-        if all(misses):
-            by = f"any of its {len(misses)} methods" if len(misses) > 1 else "its method"
-            missed.append((spec, f"{group}: `{spec}`", f"not met by {by} in REPORT.md"))
+                per_target.setdefault((c["group"], c["claim"].split("`")[1]), []).append(c)
+    for (group, spec), rows in per_target.items():
+        if all(c["verdict"].startswith(NOT_MET) for c in rows):
+            closest = min(rows, key=_shortfall)
+            by = f"any of its {len(rows)} methods; the closest," if len(rows) > 1 else "its method,"
+            missed.append((spec, f"{group}: `{spec}`",
+                           f"not met by {by} {closest['claim'].split('), ', 1)[1]}: {closest['evidence']}"))
     return missed
+
+
+def _shortfall(claim) -> int:
+    """A beyond_xor row's points short of its target ("**not met** by 13 points (...)")."""
+    return int(re.search(r"by (\d+) points", claim["verdict"]).group(1))
 
 
 def target_claims(out, specs) -> list[dict]:
