@@ -233,10 +233,12 @@ def vector_throughput(domain: str, task: str, n_envs: int = 16, decisions: int =
 
 
 def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: int = 3000, seed: int = 0,
-                 repeats: int = 3, task_kwargs: dict | None = None) -> dict:
+                 repeats: int = 3, task_kwargs: dict | None = None, base: tuple[str, dict] | None = None) -> dict:
     """CPU microseconds per decision of ``env.step`` and of the learner's act + observe on the
     same observations (recorded first, so the two are timed apart); process CPU time, so that
-    other work on the machine does not count (the learner runs on one thread)."""
+    other work on the machine does not count (the learner runs on one thread). ``base`` (a learner
+    and its params): timed too, in turns with the learner (``base_us_per_decision``), for a ratio of
+    the two: on a shared machine the same loop's CPU time drifts by half between calls minutes apart."""
     from snn_arm import learners, network
 
     env = suite.load(domain, task, task_kwargs={**(task_kwargs or {}), "random": seed})
@@ -251,19 +253,24 @@ def learner_cost(domain: str, task: str, learner: str, params: dict, decisions: 
         lasts.append(step.last())
         if step.last():
             step = env.reset()
-    def learner_loop():
-        agent = learners.make(learner, network.Network.from_env(env), params, seed=seed)
-        for observation, reward, last in zip(observations, rewards, lasts):
-            agent.act(observation)
-            agent.observe(reward, last)
+    def learner_loop(learner, params):
+        def loop():
+            agent = learners.make(learner, network.Network.from_env(env), params, seed=seed)
+            for observation, reward, last in zip(observations, rewards, lasts):
+                agent.act(observation)
+                agent.observe(reward, last)
+        return loop
 
-    seconds = _best_of_each(repeats, {"env": lambda: _play(env, actions), "learner": learner_loop},
-                            clock=time.process_time)
+    loops = {"env": lambda: _play(env, actions), "learner": learner_loop(learner, params)}
+    if base is not None:
+        loops["base"] = learner_loop(*base)
+    seconds = _best_of_each(repeats, loops, clock=time.process_time)
     env_seconds, learner_seconds = seconds["env"], seconds["learner"]
     return {"task": f"{domain}/{task}", "learner": learner,
             "env_us_per_decision": 1e6 * env_seconds / decisions,
             "learner_us_per_decision": 1e6 * learner_seconds / decisions,
-            "learner_over_env": learner_seconds / env_seconds}
+            "learner_over_env": learner_seconds / env_seconds,
+            **({"base_us_per_decision": 1e6 * seconds["base"] / decisions} if base is not None else {})}
 
 
 # --- a whole `snn-arm run` against its physics -----------------------------------------

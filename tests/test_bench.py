@@ -212,3 +212,11 @@ def test_the_long_table_judges_every_row_and_the_readme_counts_the_targets_met(t
         "| task | method | runs | episodes | a decision | physics (MuJoCo) | learner |",
         "|---|---|---|---|---|---|---|",
         "| reach/constant | VF global | 1 | 3000 | 500 us | 60% | 40% |"]
+
+
+def test_a_learner_s_cost_can_be_timed_in_turns_with_a_base_learner():
+    """The base's CPU time per decision comes with the learner's (the hidden-layer cost verdict's ratio)."""
+    r = bench.learner_cost("reach", "constant", "vf_global", {}, decisions=50, repeats=1, base=("reinforce", {}))
+    assert r["learner_us_per_decision"] > 0 and r["base_us_per_decision"] > 0
+    assert "base_us_per_decision" not in bench.learner_cost("reach", "constant", "vf_global", {}, decisions=50,
+                                                              repeats=1)

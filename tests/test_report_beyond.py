@@ -107,9 +107,10 @@ def test_hidden_layer_cost_verdict_is_on_the_learners_cpu_time_per_decision(monk
     (tmp_path / spec.name / "results.json").write_text("{}")
     calls = []
 
-    def learner_cost(domain, task, learner, params, decisions, task_kwargs):
-        calls.append((domain, task, learner, params, task_kwargs))
-        return {"learner_us_per_decision": 100.0 * (factor if params.get("hidden") else 1.0)}
+    def learner_cost(domain, task, learner, params, decisions, task_kwargs, base):
+        calls.append((domain, task, learner, params, task_kwargs, base))
+        return {"learner_us_per_decision": 100.0 * (factor if params.get("hidden") else 1.0),
+                "base_us_per_decision": 100.0 * (factor if base[1].get("hidden") else 1.0)}
 
     monkeypatch.setattr(bench, "learner_cost", learner_cost)
     rows = beyond_xor.cost_rows(tmp_path, [spec])
@@ -118,3 +119,5 @@ def test_hidden_layer_cost_verdict_is_on_the_learners_cpu_time_per_decision(monk
     assert all(r["verdict"].startswith("**met**" if met else "**not met**") for r in rows)
     assert all(f"{100 * factor:.0f} us, {factor:.2f} x" in r["evidence"] for r in rows)
     assert spec.task_kwargs and calls and all(c[4] == spec.task_kwargs for c in calls)
+    two = next(m for m in spec.methods if m.learner == "vf_global" and not m.params.get("hidden"))
+    assert all(c[5] == (two.learner, two.params) for c in calls)  # timed in turns with the two-layer method

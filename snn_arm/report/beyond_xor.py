@@ -40,7 +40,8 @@ TARGET_RULES = f"""\
 - *Cost*: the learner's CPU time per decision (its act + observe alone, on the spec's task) of a hidden-layer method
   is at most {COST_FACTOR:g} times that of the two-layer VF global of the same spec. It is measured when the report is
   written, as `snn-arm bench` times learners (`bench.learner_cost`: the best of 3 x {COST_DECISIONS} decisions, process
-  CPU time, the environment's steps timed apart); a run's wall time would mix in the machine's load.
+  CPU time, the environment's steps timed apart, the two learners in turns, since the same loop's CPU time drifts
+  on a shared machine); a run's wall time would mix in the machine's load.
 - *CMA-ES with a fixed neuron* (thesis 5.1.1-5.1.2: "despite a small speed up ... qualitatively the same"):
   holds when the final distances (last 5 %) of CMA-ES with and without the fixed neuron differ by at most
   {SAME} link lengths; the speed-up is the difference of the mean distance over every episode.
@@ -146,9 +147,10 @@ def exploration_rows(out, specs) -> list[dict]:
 def cost_rows(out, specs) -> list[dict]:
     from snn_arm import bench
 
-    def us(spec, method):
-        return bench.learner_cost(spec.domain, spec.task, method.learner, method.params, decisions=COST_DECISIONS,
-                                  task_kwargs=spec.task_kwargs)["learner_us_per_decision"]
+    def us(spec, method, two):  # the method's and the two-layer one's, timed in turns
+        r = bench.learner_cost(spec.domain, spec.task, method.learner, method.params, decisions=COST_DECISIONS,
+                               task_kwargs=spec.task_kwargs, base=(two.learner, two.params))
+        return r["learner_us_per_decision"], r["base_us_per_decision"]
 
     rows = []
     for spec in specs:
@@ -157,10 +159,9 @@ def cost_rows(out, specs) -> list[dict]:
         two = [m for m in spec.methods if not _hidden(m) and m.learner == "vf_global"]
         if not two:
             continue
-        base = us(spec, two[0])
         for method in spec.methods:
             if _hidden(method) and method.learner != "cma_es":
-                cost = us(spec, method)
+                cost, base = us(spec, method, two[0])
                 rows.append(_row(COST, f"`{spec.name}`, {method.name}", _verdict(cost <= COST_FACTOR * base, True),
                                  f"learner CPU time per decision {cost:.0f} us, {cost / base:.2f} x that of "
                                  f"{two[0].name} ({base:.0f} us)"))
