@@ -60,7 +60,7 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
     baselines beside them get no row."""
     import json
 
-    from snn_arm.report import baselines
+    from snn_arm.report import baselines, beyond_xor
 
     def claim(spec, verdict):
         return {"claim": f"{spec}: Target", "verdict": verdict, "evidence": "best method M 1.0 [0.5, 1.5]",
@@ -73,13 +73,14 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
     report = [claim("beyond_cartpole", "**missed**"), claim("beyond_pendulum", "**missed**"),
               claim("beyond_cartpole_swingup", "**missed**"), claim("beyond_navigate_sparse", "**met**"),
               claim("beyond_maze_arm", "**not reached**")]
-    hidden, exploration = "Hidden layer", "Exploration"
+    hidden, exploration = beyond_xor.HIDDEN, beyond_xor.EXPLORATION
     beyond = [method_row(hidden, "beyond_parity_hidden", "two layers", "-"),  # the comparison: no verdict
               method_row(hidden, "beyond_parity_hidden", "hidden 16", "**not met** by 20 points"),
               method_row(exploration, "beyond_constant_exploration_complex", "thesis", "**not met** by 9 points"),
               method_row(exploration, "beyond_constant_exploration_complex", "schedule", "**met**"),  # met: no row
               method_row(exploration, "beyond_constant_exploration", "thesis", "**not met** by 87 points"),
-              method_row(exploration, "beyond_constant_exploration", "schedule", "**not met** by 13 points")]
+              method_row(exploration, "beyond_constant_exploration", "schedule", "**not met** by 13 points"),
+              method_row(beyond_xor.COST, "beyond_parity_hidden", "hidden 16", "**not met**")]  # a cost: no target
     (tmp_path / "verdicts.json").write_text(json.dumps({"delayed": {"label": "", "claims": report},
                                                         "beyond_xor": {"label": "", "claims": beyond}}))
     # PPO 926.7 on balance (>= 900: solved), its A2C and both on pendulum far below their targets; no hits
@@ -98,12 +99,14 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
         (tmp_path / name / "results.json").write_text(json.dumps({"spec": spec.to_dict(), "methods": {
             method: {"learner": method.lower(), key: r, "last5_final_distance_per_run": [1.0, 2.0, 3.0]}
             for method, r in methods.items()}}))
-    rows = {r["spec"]: r for r in baselines.target_claims(tmp_path, specs)}
+    made = baselines.target_claims(tmp_path, specs)
+    rows = {r["spec"]: r for r in made}
+    assert len(rows) == len(made)  # one row a target
     assert set(rows) == {"baselines_cartpole_balance", "baselines_pendulum_swingup", "baselines_cartpole_swingup",
                          "baselines_reach_complex_parity", "baselines_reach_constant"}
     assert rows["baselines_reach_complex_parity"]["verdict"] == "**the task as posed is the limit**"
     assert rows["baselines_reach_complex_parity"]["claim"].startswith(
-        "Hidden layer: `beyond_parity_hidden` (not met by its method, hidden 16: runs with sampled hits")
+        f"{hidden}: `beyond_parity_hidden` (not met by its method, hidden 16: runs with sampled hits")
     assert rows["baselines_reach_constant"]["verdict"] == "**the learning rules are the limit**"
     assert "not met by any of its 2 methods; the closest, schedule: runs with sampled hits" in \
         rows["baselines_reach_constant"]["claim"]  # 13 points short, not the thesis's 87

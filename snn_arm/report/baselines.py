@@ -21,7 +21,7 @@ from snn_arm import files, stats, suite
 from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
 from snn_arm.learners import plugins
-from snn_arm.report import delayed
+from snn_arm.report import beyond_xor, delayed
 
 TITLE = "Deep-RL baselines on the same tasks"
 SPEC_GLOB = "baselines_*.toml"
@@ -48,6 +48,7 @@ BESIDE = {
 SOLVED_HITS = 0.9  # reach and navigate/default: solved at a mean sampled hit rate >= this over the last 5 %
 MISSED = ("**missed**", "**not reached**")  # the report's verdicts of a target its methods miss
 NOT_MET = "**not met**"  # the beyond_xor part's verdict of one method on a target (its methods' rows)
+TARGET_GROUPS = (beyond_xor.HIDDEN, beyond_xor.EXPLORATION)  # its targets of learning (not its cost's)
 # Report targets on a spec no baselines spec sits beside, whose task one does at a larger budget: the
 # exploration targets (5 000 episodes) beside the constant reach tasks' baselines (25 000 and 50 000).
 ALSO_BESIDE = {"beyond_constant_exploration": "baselines_reach_constant",
@@ -192,7 +193,7 @@ def _missed_targets(verdicts) -> list[tuple[str, str, str]]:
                 if c["verdict"] in MISSED:
                     missed.append((c["spec"], c["claim"],
                                    f"{c['verdict'].strip('*')} by the report's methods: {c['evidence']}"))
-            elif c["verdict"].startswith(("**met**", NOT_MET)):
+            elif c.get("group") in TARGET_GROUPS and c["verdict"].startswith(("**met**", NOT_MET)):
                 per_target.setdefault((c["group"], c["claim"].split("`")[1]), []).append(c)
     for (group, spec), rows in per_target.items():
         if all(c["verdict"].startswith(NOT_MET) for c in rows):
