@@ -13,7 +13,6 @@ seeds being the spec's seed and r alone.
 from __future__ import annotations
 
 import pathlib
-import re
 
 import numpy as np
 
@@ -47,7 +46,6 @@ BESIDE = {
 }
 SOLVED_HITS = 0.9  # reach and navigate/default: solved at a mean sampled hit rate >= this over the last 5 %
 MISSED = ("**missed**", "**not reached**")  # the report's verdicts of a target its methods miss
-NOT_MET = "**not met**"  # the beyond_xor part's verdict of one method on a target (its methods' rows)
 TARGET_GROUPS = (beyond_xor.HIDDEN, beyond_xor.EXPLORATION)  # its targets of learning (not its cost's)
 # Report targets on a spec no baselines spec sits beside, whose task one does at a larger budget: the
 # exploration targets (5 000 episodes) beside the constant reach tasks' baselines (25 000 and 50 000).
@@ -193,20 +191,15 @@ def _missed_targets(verdicts) -> list[tuple[str, str, str]]:
                 if c["verdict"] in MISSED:
                     missed.append((c["spec"], c["claim"],
                                    f"{c['verdict'].strip('*')} by the report's methods: {c['evidence']}"))
-            elif c.get("group") in TARGET_GROUPS and c["verdict"].startswith(("**met**", NOT_MET)):
+            elif c.get("group") in TARGET_GROUPS and c["verdict"].startswith((beyond_xor.MET, beyond_xor.NOT_MET)):
                 per_target.setdefault((c["group"], c["claim"].split("`")[1]), []).append(c)
     for (group, spec), rows in per_target.items():
-        if all(c["verdict"].startswith(NOT_MET) for c in rows):
-            closest = min(rows, key=_shortfall)
+        if all(c["verdict"].startswith(beyond_xor.NOT_MET) for c in rows):
+            closest = min(rows, key=lambda c: beyond_xor.shortfall_points(c["verdict"]))
             by = f"any of its {len(rows)} methods; the closest," if len(rows) > 1 else "its method,"
             missed.append((spec, f"{group}: `{spec}`",
                            f"not met by {by} {closest['claim'].split('), ', 1)[1]}: {closest['evidence']}"))
     return missed
-
-
-def _shortfall(claim) -> int:
-    """A beyond_xor row's points short of its target ("**not met** by 13 points (...)")."""
-    return int(re.search(r"by (\d+) points", claim["verdict"]).group(1))
 
 
 def target_claims(out, specs) -> list[dict]:

@@ -9,6 +9,7 @@ the full runs); rates over runs carry Wilson 95 % intervals, means over runs boo
 from __future__ import annotations
 
 import pathlib
+import re
 
 import numpy as np
 
@@ -89,8 +90,11 @@ def converged(out, spec, method) -> np.ndarray:
 
 # --- verdicts ------------------------------------------------------------------------
 
+MET, NOT_MET = "**met**", "**not met**"  # how a verdict starts (the baselines page reads them)
+
+
 def _verdict(met: bool, enough_runs: bool, shortfall: str = "") -> str:
-    verdict = "**met**" if met else f"**not met**{shortfall}"
+    verdict = MET if met else f"{NOT_MET}{shortfall}"
     return verdict if enough_runs else f"{verdict} (fewer than {MIN_RUNS} runs: not the target's test)"
 
 
@@ -100,6 +104,11 @@ def _share_verdict(succeeded: int, runs: int, target: float) -> str:
     met = succeeded >= target * runs
     shortfall = "" if met else f" by {100 * (target - share):.0f} points ({share:.0%} of runs, target {target:.0%})"
     return _verdict(met, runs >= MIN_RUNS, shortfall)
+
+
+def shortfall_points(verdict: str) -> int:
+    """The points a missed share-of-runs verdict of ``_share_verdict`` says it is short by."""
+    return int(re.search(r" by (\d+) points", verdict).group(1))
 
 
 def _row(group, claim, verdict, evidence) -> dict:
