@@ -61,8 +61,11 @@ def summary_spec(out) -> Spec:
     return _spec_in(path, "results", key="spec") if path.exists() else read_spec(out)
 
 
+RUNS = "runs"  # a folder's run files, in one subfolder per method
+
+
 def run_path(out: pathlib.Path, method: Method, run: int) -> pathlib.Path:
-    return pathlib.Path(out) / "runs" / method.slug / f"run_{run}.npz"
+    return pathlib.Path(out) / RUNS / method.slug / f"run_{run}.npz"
 
 
 def read_wall_time(out: pathlib.Path) -> dict:

@@ -543,7 +543,7 @@ def prepare(spec: Spec, out: pathlib.Path, resume: bool) -> None:
     sets aside every run file that cannot be read or does not fit the spec."""
     spec_file = out / "spec.json"
     wanted = json.loads(json.dumps(spec.to_dict()))
-    runs_dir = out / "runs"
+    runs_dir = out / results.RUNS
     files.check_inside(out, runs_dir)
     for method in spec.methods:
         files.check_inside(out, runs_dir / method.slug)

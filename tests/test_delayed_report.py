@@ -2,6 +2,7 @@
 
 import json
 import pathlib
+import shutil
 
 import numpy as np
 import pytest
@@ -95,6 +96,32 @@ def test_the_part_renders_from_a_tiny_reproduction(tmp_path):
     report.write_report(tmp_path / "out", tasks_dir=tasks)
     label = json.loads((tmp_path / "out" / "verdicts.json").read_text())["delayed"]["label"]
     assert label.endswith("; not run yet: beyond_cartpole"), label
+    _keeps_a_part_without_run_files(tmp_path / "out", tasks)
+
+
+def _keeps_a_part_without_run_files(out, tasks):
+    """Summaries without run files (as a committed report folder holds them): REPORT.md keeps what it
+    said of those specs, each one's block and verdicts as written from its runs, and says so; a run
+    folder with a run missing, or a spec without runs that REPORT.md never showed, is named instead."""
+    report_md = out / "REPORT.md"
+    section = report_md.read_text().split(f"## {delayed.TITLE}")[1]
+    verdicts = (out / "verdicts.json").read_text()
+    spec = spec_lib.load_spec(tasks / "beyond_pendulum.toml")
+    results.run_path(out / spec.name, spec.methods[0], 0).unlink()
+    with pytest.raises(FileNotFoundError, match="beyond_pendulum .*--resume"):
+        report.write_report(out, tasks_dir=tasks)
+    shutil.rmtree(out / spec.name / results.RUNS)
+    written = report_md.read_text()
+    report_md.write_text(written.replace("**beyond_pendulum** — ", "**another_spec** — "))
+    with pytest.raises(FileNotFoundError, match="beyond_pendulum .*--resume"):
+        report.write_report(out, tasks_dir=tasks)
+    report_md.write_text(written)
+    for gone, kept in (("beyond_pendulum", "of delayed: beyond_pendulum"), ("beyond_navigate_sparse", "delayed")):
+        shutil.rmtree(out / gone / results.RUNS, ignore_errors=True)
+        text = report.write_report(out, tasks_dir=tasks).read_text()
+        assert text.split(f"## {delayed.TITLE}")[1] == section
+        assert (out / "verdicts.json").read_text() == verdicts
+        assert f"Kept as written before from their runs (their run files are not in this folder): {kept}\n" in text
 
 
 def test_the_part_has_every_kind_of_spec():

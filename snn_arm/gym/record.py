@@ -78,10 +78,10 @@ class Recorder:
         """Writes spec.json; a folder holding results must hold this spec's (more runs are recorded into it)."""
         wanted = json.loads(json.dumps(self.spec.to_dict()))
         path = self.out / "spec.json"
-        files.check_inside(self.out, self.out / "runs" / self.method.slug)
-        files.remove_leftovers(self.out / "runs" / self.method.slug)  # of a killed recorder
+        files.check_inside(self.out, self.out / results.RUNS / self.method.slug)
+        files.remove_leftovers(self.out / results.RUNS / self.method.slug)  # of a killed recorder
         stored = files.read_json(path, "spec file") if path.exists() else None
-        if (self.out / "runs").exists() and stored != wanted:
+        if (self.out / results.RUNS).exists() and stored != wanted:
             diff = sorted(k for k in wanted if not isinstance(stored, dict) or stored.get(k) != wanted[k])
             raise ValueError(f"{self.out} already holds results of another spec (fields differ: {', '.join(diff)}); "
                              "choose another folder")

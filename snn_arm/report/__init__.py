@@ -4,7 +4,10 @@ A part is a module with ``TITLE``, ``SPEC_GLOB`` (its specs in ``tasks/``: a pat
 specs)`` (figures beyond each experiment's own), ``claims(out, specs)`` (a list of dicts:
 ``claim``, ``verdict``, ``evidence``, optional ``details``, computed from the result files) and
 ``section(out, specs, claims)`` (markdown lines); the per-experiment tables and figures are the
-same for every part and made here. The claims of every part are also written to
+same for every part and made here. A part that writes a block per spec may also have
+``kept_specs(section_lines, claims, names)``: the blocks and claims that an earlier REPORT.md holds
+of the specs ``names`` (whose run files are gone), which its ``claims`` and ``section`` then take as
+``kept`` instead of reading runs. The claims of every part are also written to
 ``verdicts.json``, a small file the README's tables are generated from.
 """
 
@@ -163,11 +166,33 @@ def experiment_section(out: pathlib.Path, spec: spec_lib.Spec) -> list[str]:
     return lines
 
 
+def _previous(out: pathlib.Path, name: str) -> tuple[list[str], dict] | None:
+    """Part ``name``'s section (from its title to the next part's) and verdicts as REPORT.md and
+    verdicts.json in ``out`` hold them; None when either is not there."""
+    report, verdicts = out / "REPORT.md", out / "verdicts.json"
+    if not (report.exists() and verdicts.exists()):
+        return None
+    stored = files.read_json(verdicts, "verdicts file").get(name)
+    lines = report.read_text().split("\n")
+    titles = {f"## {part.TITLE}": n for n, part in PARTS.items()}
+    starts = [i for i, line in enumerate(lines) if line in titles]
+    at = [i for i in starts if titles[lines[i]] == name]
+    if stored is None or not at:
+        return None
+    return lines[at[0]:next((i for i in starts if i > at[0]), len(lines))], stored
+
+
 def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None) -> pathlib.Path:
     """REPORT.md over every part with results in ``out`` (the specs as they were run, from their
-    spec.json; compared with ``tasks_dir`` for the label)."""
+    spec.json; compared with ``tasks_dir`` for the label); a part with summaries but no run files
+    keeps what REPORT.md already says of it.
+
+    A committed report folder keeps summaries, not run files: a part none of whose specs has run
+    files keeps its section and verdicts as they were written from the runs; a part that writes a
+    block per spec (``kept_specs``) keeps the blocks of those specs alone. Anything else without its
+    run files is an unfinished run, named by the error."""
     out = pathlib.Path(out)
-    body, shown, verdicts = [], [], {}
+    body, shown, verdicts, kept = [], [], {}, []
     for name, part in PARTS.items():
         try:
             paths = find_specs(tasks_dir, name)
@@ -178,17 +203,32 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
         if not specs:
             continue
         shown += specs
+        gone = {s.name for s in specs if not (out / s.name / results_lib.RUNS).exists()}
+        previous = _previous(out, name) if gone else None
+        if previous is not None and len(gone) == len(specs):
+            body += previous[0]
+            verdicts[name] = previous[1]
+            kept.append(name)
+            continue
+        extra = {}
+        if hasattr(part, "kept_specs"):  # a block per spec: those of the specs without run files are kept
+            extra["kept"] = part.kept_specs(previous[0], previous[1]["claims"], gone) if previous else {}
+            if extra["kept"]:
+                kept.append(f"of {name}: {', '.join(extra['kept'])}")
         missing = [n for n in declared if n not in {s.name for s in specs}]
         label = _label(specs, declared) + (f"; not run yet: {', '.join(missing)}" if missing else "")
-        verdicts[name] = {"label": label, "claims": part.claims(out, specs)}
+        verdicts[name] = {"label": label, "claims": part.claims(out, specs, **extra)}
         body += [f"## {part.TITLE}", "", f"> {verdicts[name]['label']}", ""]
-        body += part.section(out, specs, verdicts[name]["claims"])
+        body += part.section(out, specs, verdicts[name]["claims"], **extra)
         for spec in specs:
             body += experiment_section(out, spec)
     if not shown:
         raise FileNotFoundError(f"no results in {out} for any report part ({', '.join(PARTS)})")
     run_seconds = sum(_results(out / s.name)["wall_time"] for s in shown)
     this = "" if reproduce_seconds is None else f"; this invocation, figures included: {reproduce_seconds / 60:.1f} min"
+    if kept:
+        this += (f". Kept as written before from their runs (their run files are not in this folder): "
+                 f"{', '.join(kept)}")
     lines = ["# snn-arm on MuJoCo physics: the report", "",
              f"Wall time of the runs: {run_seconds / 60:.1f} min (every spec, every invocation, "
              f"{os.cpu_count()} cores){this}", "",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+import re
 
 import numpy as np
 
@@ -55,6 +56,11 @@ PUBLISHED_EPISODES = 100_000  # 1e8 steps of dm_control's 1000-step episodes
 PUBLISHED_SOURCE = ("Tassa et al. (2018), *DeepMind Control Suite*, arXiv:1801.00690, after 1e8 environment steps, "
                     "as tabulated by Hafner et al. (PlaNet, 2019, Table 1; Dreamer, 2020, baseline scores); "
                     "DDPG and state-feature D4PG of the report's Table 1 not shown (not read here)")
+
+
+_BLOCK = "**{}** — "  # a spec's block in the Targets section starts with its name
+_BLOCK_START = re.compile(r"\*\*\S+\*\* — ")
+_RULES_TITLE = "How the verdicts are decided:"
 
 
 def is_new(method: spec_lib.Method) -> bool:
@@ -140,7 +146,8 @@ def _navigate_section(out, spec) -> list[str]:
     rows = navigate_rows(out, spec)
     grid = (" (a map given in task_kwargs)" if "grid" in spec.task_kwargs
             else " (each run on its own generated map)" if spec_lib.maps_per_run(spec) else "")
-    lines = [f"**{spec.name}** — {spec.domain}/{spec.task}{grid}, {spec.runs} runs x {spec.episodes} episodes", "",
+    lines = [f"{_BLOCK.format(spec.name)}{spec.domain}/{spec.task}{grid}, {spec.runs} runs x {spec.episodes} episodes",
+             "",
              f"| method | hyperparameters | runs hitting >= {NAVIGATE_HITS:.0%} (last 5 %) | mean hit rate, last 5 % "
              "[95 % CI] | decisions per episode | wall-hit rate | us per decision |", "|---|---|---|---|---|---|---|"]
     for m, reliable, n, ci, steps, walls, cost in rows:
@@ -177,8 +184,8 @@ def _control_claim(out, spec) -> dict | None:
 
 def _control_section(out, spec) -> list[str]:
     rows = control_rows(out, spec)
-    lines = [f"**{spec.name}** — dm_control {spec.domain}/{spec.task}, {spec.runs} runs x {spec.episodes} episodes, "
-             f"task_kwargs {spec.task_kwargs or '{}'}", "",
+    lines = [f"{_BLOCK.format(spec.name)}dm_control {spec.domain}/{spec.task}, {spec.runs} runs x {spec.episodes} "
+             f"episodes, task_kwargs {spec.task_kwargs or '{}'}", "",
              "| method | hyperparameters | return, last 5 % [95 % CI] | return of episode 1 (all weights 0) | "
              "us per decision |", "|---|---|---|---|---|"]
     for m, ci, first, cost in rows:
@@ -192,25 +199,46 @@ def _control_section(out, spec) -> list[str]:
     return lines
 
 
-def claims(out, specs) -> list[dict]:
-    """Per spec with a target: ``claim`` (spec name and target), ``verdict``, ``evidence``, ``target`` and ``spec``."""
+def claims(out, specs, kept=None) -> list[dict]:
+    """Per spec with a target: ``claim`` (spec name and target), ``verdict``, ``evidence``, ``target`` and ``spec``
+    (a spec of ``kept``: its rows as written before)."""
     rows = []
     for spec in specs:
+        if spec.name in (kept or {}):
+            rows += kept[spec.name][1]
+            continue
         row = _navigate_claim(out, spec) if spec.domain == "navigate" else _control_claim(out, spec)
         if row is not None:
             rows.append({**row, "claim": f"{spec.name}: {row['claim']}", "target": row["claim"], "spec": spec.name})
     return rows
 
 
-def section(out, specs, rows) -> list[str]:
-    """Per spec, the table behind the verdict and the verdict (``rows`` of ``claims``); the rules at the end."""
+def section(out, specs, rows, kept=None) -> list[str]:
+    """Per spec, the table behind the verdict and the verdict (``rows`` of ``claims``); the rules at the end
+    (a spec of ``kept``: its block as written before)."""
     lines = ["### Targets", ""]
     for spec in specs:
+        if spec.name in (kept or {}):
+            lines += kept[spec.name][0]
+            continue
         lines += _navigate_section(out, spec) if spec.domain == "navigate" else _control_section(out, spec)
         lines += [f"- {row['target']} — {row['verdict']}: {row['evidence']}"
                   for row in rows if row["spec"] == spec.name] + [""]
-    lines += ["How the verdicts are decided:", "", RULES, ""]
+    lines += [_RULES_TITLE, "", RULES, ""]
     return lines
+
+
+def kept_specs(lines: list[str], rows: list[dict], names) -> dict[str, tuple[list[str], list[dict]]]:
+    """{spec: (its block, its claims)} for the specs of ``names`` whose block is in ``lines`` (this part's
+    section of an earlier REPORT.md) and ``rows`` (its claims then)."""
+    starts = [i for i, line in enumerate(lines) if _BLOCK_START.match(line) or line == _RULES_TITLE]
+    kept = {}
+    for name in names:
+        at = [i for i in starts if lines[i].startswith(_BLOCK.format(name))]
+        if at:
+            end = next((i for i in starts if i > at[0]), len(lines))
+            kept[name] = lines[at[0]:end], [row for row in rows if row["spec"] == name]
+    return kept
 
 
 def figures(out, specs) -> None:
