@@ -116,12 +116,13 @@ def _keeps_a_part_without_run_files(out, tasks):
     with pytest.raises(FileNotFoundError, match="beyond_pendulum .*--resume"):
         report.write_report(out, tasks_dir=tasks)
     report_md.write_text(written)
-    for gone, kept in (("beyond_pendulum", "of delayed: beyond_pendulum"), ("beyond_navigate_sparse", "delayed")):
+    for gone, kept in (("beyond_pendulum", "delayed's rows read from runs, 1 of 2 specs (beyond_pendulum)"),
+                       ("beyond_navigate_sparse", "delayed's rows read from runs, all 2 specs")):
         shutil.rmtree(out / gone / results.RUNS, ignore_errors=True)
         text = report.write_report(out, tasks_dir=tasks).read_text()
         assert text.split(f"## {delayed.TITLE}")[1] == section
         assert (out / "verdicts.json").read_text() == verdicts
-        assert f"Kept as written before from their runs (their run files are not in this folder): {kept}\n" in text
+        assert f"Kept as written before from run files that this folder does not hold: {kept}\n" in text
 
 
 def test_the_part_has_every_kind_of_spec():

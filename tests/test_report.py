@@ -1,5 +1,6 @@
 import json
 import pathlib
+import shutil
 
 import numpy as np
 import pytest
@@ -45,6 +46,25 @@ def test_resume_reuses_the_runs(tiny_reproduction):
     report.reproduce(out, tasks_dir=ROOT / "tasks", runs=1, episode_scale=0.002, workers=1, resume=True,
                      progress_bar=False)
     assert stamps and all(p.stat().st_mtime_ns == t for p, t in stamps.items())
+
+
+def test_a_part_without_run_files_is_kept_as_written(tiny_reproduction, tmp_path):
+    """The thesis part from summaries alone (as the committed report folder holds them): its section and
+    verdicts as written from the runs, said in the report's first lines; a spec with its runs folder but
+    a run missing is named instead."""
+    out, path = tiny_reproduction
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy)
+    next((copy / "fig5_7_complex_xor" / "runs").rglob("run_0.npz")).unlink()  # claim 4 reads its runs
+    with pytest.raises(FileNotFoundError, match="fig5_7_complex_xor.*--resume"):
+        report.write_report(copy, tasks_dir=ROOT / "tasks")
+    for folder in copy.glob("*/runs"):
+        shutil.rmtree(folder)
+    text = report.write_report(copy, tasks_dir=ROOT / "tasks").read_text()
+    title = f"## {thesis.TITLE}"
+    assert text.split(title)[1] == path.read_text().split(title)[1]
+    assert (copy / "verdicts.json").read_text() == (out / "verdicts.json").read_text()
+    assert "Kept as written before from run files that this folder does not hold: thesis\n" in text
 
 
 def _fake_results(out, name, last5, hits=None):

@@ -96,6 +96,43 @@ def test_the_part_runs_from_its_specs(tmp_path, monkeypatch):
         == hidden_methods
 
 
+def test_a_spec_without_run_files_keeps_its_rows_read_from_runs_and_its_cost_is_timed_again(monkeypatch, tmp_path):
+    """The committed folder keeps summaries only: a kept spec brings its rows of the groups read from
+    runs as written before, in its place among the fresh specs' rows; its cost reads no run files,
+    so it is timed again."""
+    from snn_arm import bench
+
+    kept_spec, fresh_spec = _spec("beyond_xor_bits12"), _spec("beyond_xor_bits40")
+    for spec in (kept_spec, fresh_spec):
+        (tmp_path / spec.name).mkdir()
+        (tmp_path / spec.name / "results.json").write_text("{}")
+    fresh_runs = [_run(0.95, fresh_spec.episodes) for _ in range(30)]
+
+    def runs(out, spec, method):
+        assert spec.name == fresh_spec.name, "read the run files of a kept spec"
+        return fresh_runs
+    monkeypatch.setattr(beyond_xor, "_runs", runs)
+    timed = []
+
+    def learner_cost(domain, task, learner, params, decisions, task_kwargs, base):
+        timed.append(task_kwargs)
+        return {"learner_us_per_decision": 150.0, "base_us_per_decision": 100.0}
+    monkeypatch.setattr(bench, "learner_cost", learner_cost)
+    earlier = [{"group": beyond_xor.HIDDEN, "claim": f"`{kept_spec.name}` (complex_xor, 12 state bits), a method",
+                "verdict": "**met**", "evidence": "as written before"},
+               {"group": beyond_xor.COST, "claim": f"`{kept_spec.name}`, a method", "verdict": "**met**",
+                "evidence": "wall time per run 0.8 x"}]
+    kept = beyond_xor.kept_specs([], earlier, [kept_spec.name])
+    assert kept == {kept_spec.name: earlier[:1]}  # not its cost row
+    rows = beyond_xor.claims(tmp_path, [kept_spec, fresh_spec], kept=kept)
+    hidden = [r for r in rows if r["group"] == beyond_xor.HIDDEN]
+    assert hidden[0] == earlier[0] and len(hidden) == 1 + len(fresh_spec.methods)
+    assert all(beyond_xor.spec_of(r) == fresh_spec.name for r in hidden[1:])
+    cost = [r for r in rows if r["group"] == beyond_xor.COST]
+    assert [beyond_xor.spec_of(r) for r in cost] == [kept_spec.name, fresh_spec.name]
+    assert kept_spec.task_kwargs in timed and all("1.50 x" in r["evidence"] for r in cost)
+
+
 @pytest.mark.parametrize("factor, met", [(1.9, True), (2.1, False)])
 def test_hidden_layer_cost_verdict_is_on_the_learners_cpu_time_per_decision(monkeypatch, tmp_path, factor, met):
     """Judged on the learner alone, timed on the spec's own task (its task_kwargs), not on a run's

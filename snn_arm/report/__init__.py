@@ -4,10 +4,10 @@ A part is a module with ``TITLE``, ``SPEC_GLOB`` (its specs in ``tasks/``: a pat
 specs)`` (figures beyond each experiment's own), ``claims(out, specs)`` (a list of dicts:
 ``claim``, ``verdict``, ``evidence``, optional ``details``, computed from the result files) and
 ``section(out, specs, claims)`` (markdown lines); the per-experiment tables and figures are the
-same for every part and made here. A part that writes a block per spec may also have
-``kept_specs(section_lines, claims, names)``: the blocks and claims that an earlier REPORT.md holds
-of the specs ``names`` (whose run files are gone), which its ``claims`` and ``section`` then take as
-``kept`` instead of reading runs. The claims of every part are also written to
+same for every part and made here. A part whose rows are per spec may also have
+``kept_specs(section_lines, claims, names)``: what an earlier REPORT.md and verdicts.json hold of
+the specs ``names`` (whose run files are gone), which its ``claims`` and ``section`` then take as
+``kept`` instead of reading their runs. The claims of every part are also written to
 ``verdicts.json``, a small file the README's tables are generated from.
 """
 
@@ -188,9 +188,9 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
     keeps what REPORT.md already says of it.
 
     A committed report folder keeps summaries, not run files: a part none of whose specs has run
-    files keeps its section and verdicts as they were written from the runs; a part that writes a
-    block per spec (``kept_specs``) keeps the blocks of those specs alone. Anything else without its
-    run files is an unfinished run, named by the error."""
+    files keeps its section and verdicts as they were written from the runs; a part with rows per
+    spec (``kept_specs``) keeps those of the specs without run files and makes the rest anew.
+    Anything else without its run files is an unfinished run, named by the error."""
     out = pathlib.Path(out)
     body, shown, verdicts, kept = [], [], {}, []
     for name, part in PARTS.items():
@@ -203,9 +203,9 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
         if not specs:
             continue
         shown += specs
-        gone = {s.name for s in specs if not (out / s.name / results_lib.RUNS).exists()}
+        gone = [s.name for s in specs if not (out / s.name / results_lib.RUNS).exists()]
         previous = _previous(out, name) if gone else None
-        if previous is not None and len(gone) == len(specs):
+        if previous is not None and len(gone) == len(specs) and not hasattr(part, "kept_specs"):
             body += previous[0]
             verdicts[name] = previous[1]
             kept.append(name)
@@ -214,7 +214,9 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
         if hasattr(part, "kept_specs"):  # a block per spec: those of the specs without run files are kept
             extra["kept"] = part.kept_specs(previous[0], previous[1]["claims"], gone) if previous else {}
             if extra["kept"]:
-                kept.append(f"of {name}: {', '.join(extra['kept'])}")
+                named = (f"all {len(specs)} specs" if len(extra["kept"]) == len(specs)
+                         else f"{len(extra['kept'])} of {len(specs)} specs ({', '.join(extra['kept'])})")
+                kept.append(f"{name}'s rows read from runs, {named}")
         missing = [n for n in declared if n not in {s.name for s in specs}]
         label = _label(specs, declared) + (f"; not run yet: {', '.join(missing)}" if missing else "")
         verdicts[name] = {"label": label, "claims": part.claims(out, specs, **extra)}
@@ -227,8 +229,7 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
     run_seconds = sum(_results(out / s.name)["wall_time"] for s in shown)
     this = "" if reproduce_seconds is None else f"; this invocation, figures included: {reproduce_seconds / 60:.1f} min"
     if kept:
-        this += (f". Kept as written before from their runs (their run files are not in this folder): "
-                 f"{', '.join(kept)}")
+        this += f". Kept as written before from run files that this folder does not hold: {'; '.join(kept)}"
     lines = ["# snn-arm on MuJoCo physics: the report", "",
              f"Wall time of the runs: {run_seconds / 60:.1f} min (every spec, every invocation, "
              f"{os.cpu_count()} cores){this}", "",

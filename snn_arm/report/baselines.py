@@ -192,7 +192,7 @@ def _missed_targets(verdicts) -> list[tuple[str, str, str]]:
                     missed.append((c["spec"], c["claim"],
                                    f"{c['verdict'].strip('*')} by the report's methods: {c['evidence']}"))
             elif c.get("group") in TARGET_GROUPS and c["verdict"].startswith((beyond_xor.MET, beyond_xor.NOT_MET)):
-                per_target.setdefault((c["group"], c["claim"].split("`")[1]), []).append(c)
+                per_target.setdefault((c["group"], beyond_xor.spec_of(c)), []).append(c)
     for (group, spec), rows in per_target.items():
         if all(c["verdict"].startswith(beyond_xor.NOT_MET) for c in rows):
             closest = min(rows, key=lambda c: beyond_xor.shortfall_points(c["verdict"]))

@@ -201,10 +201,36 @@ def cma_rows(out, specs) -> list[dict]:
     return rows
 
 
-def claims(out, specs) -> list[dict]:
+GROUPS = (HIDDEN, EXPLORATION, COST, CMA)  # the targets, in the report's order
+RUN_GROUPS = (HIDDEN, EXPLORATION, CMA)    # read from the run files; COST times the learners on the spec's task
+
+
+def spec_of(row: dict) -> str:
+    """The spec a row is about: its claim starts with the spec's name in backticks."""
+    return row["claim"].split("`")[1]
+
+
+def claims(out, specs, kept=None) -> list[dict]:
     """Every target's rows whose results exist: ``group`` (the target), ``claim`` (spec and
-    method), ``verdict`` and ``evidence`` (the numbers, with 95 % intervals)."""
-    return hidden_rows(out, specs) + exploration_rows(out, specs) + cost_rows(out, specs) + cma_rows(out, specs)
+    method), ``verdict`` and ``evidence`` (the numbers, with 95 % intervals). A spec of ``kept``
+    (its run files gone) brings its rows of RUN_GROUPS as written before; its cost is timed again."""
+    kept = kept or {}
+    fresh = [s for s in specs if s.name not in kept]
+    rows = hidden_rows(out, fresh) + exploration_rows(out, fresh) + cost_rows(out, specs) + cma_rows(out, fresh)
+    rows += [row for name in kept for row in kept[name]]
+    order = {s.name: i for i, s in enumerate(specs)}
+    return sorted(rows, key=lambda row: (GROUPS.index(row["group"]), order[spec_of(row)]))  # stable: methods stay
+
+
+def kept_specs(lines: list[str], rows: list[dict], names) -> dict[str, list[dict]]:
+    """{spec: its rows of RUN_GROUPS among ``rows`` (this part's claims in an earlier verdicts.json)}
+    for the specs of ``names`` that have any (``lines``, the earlier section, is not needed: the
+    section is made from the rows)."""
+    kept = {}
+    for row in rows:
+        if row["group"] in RUN_GROUPS and spec_of(row) in names:
+            kept.setdefault(spec_of(row), []).append(row)
+    return kept
 
 
 # --- figures -------------------------------------------------------------------------
@@ -219,10 +245,10 @@ def figures(out, specs) -> None:
             plots.per_pattern_figure(spec, table, _folder(out, spec) / plots.FIGURES / "per_pattern.png")
 
 
-def section(out, specs, rows) -> list[str]:
-    """The targets' rows (``claims``) grouped by target, and the rules behind the verdicts."""
+def section(out, specs, rows, kept=None) -> list[str]:
+    """The targets' rows (``claims``, kept ones included) grouped by target, and the rules behind the verdicts."""
     lines = ["### Targets of the hidden layer, the exploration and CMA-ES with a fixed neuron", ""]
-    for group in (HIDDEN, EXPLORATION, COST, CMA):
+    for group in GROUPS:
         mine = [r for r in rows if r["group"] == group]
         if mine:
             lines += [f"**{group}**", ""] + [f"- {r['claim']} — {r['verdict']}: {r['evidence']}" for r in mine] + [""]
