@@ -184,8 +184,7 @@ def _previous(out: pathlib.Path, name: str) -> tuple[list[str], dict] | None:
 
 def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None) -> pathlib.Path:
     """REPORT.md over every part with results in ``out`` (the specs as they were run, from their
-    spec.json; compared with ``tasks_dir`` for the label); a part with summaries but no run files
-    keeps what REPORT.md already says of it.
+    spec.json; compared with ``tasks_dir`` for the label).
 
     A committed report folder keeps summaries, not run files: a part none of whose specs has run
     files keeps its section and verdicts as they were written from the runs; a part with rows per
@@ -211,7 +210,7 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
             kept.append(name)
             continue
         extra = {}
-        if hasattr(part, "kept_specs"):  # a block per spec: those of the specs without run files are kept
+        if hasattr(part, "kept_specs"):  # rows per spec: those of the specs without run files are kept
             extra["kept"] = part.kept_specs(previous[0], previous[1]["claims"], gone) if previous else {}
             if extra["kept"]:
                 named = (f"all {len(specs)} specs" if len(extra["kept"]) == len(specs)
