@@ -166,20 +166,18 @@ def experiment_section(out: pathlib.Path, spec: spec_lib.Spec) -> list[str]:
     return lines
 
 
-def _previous(out: pathlib.Path, name: str) -> tuple[list[str], dict] | None:
-    """Part ``name``'s section (from its title to the next part's) and verdicts as REPORT.md and
-    verdicts.json in ``out`` hold them; None when either is not there."""
+def _earlier(out: pathlib.Path) -> dict[str, tuple[list[str], dict]]:
+    """{part: (its section, from its title to the next part's; its verdicts)} as REPORT.md and
+    verdicts.json in ``out`` hold them (empty when either is not there)."""
     report, verdicts = out / "REPORT.md", out / "verdicts.json"
     if not (report.exists() and verdicts.exists()):
-        return None
-    stored = files.read_json(verdicts, "verdicts file").get(name)
+        return {}
+    stored = files.read_json(verdicts, "verdicts file")
     lines = report.read_text().split("\n")
     titles = {f"## {part.TITLE}": n for n, part in PARTS.items()}
-    starts = [i for i, line in enumerate(lines) if line in titles]
-    at = [i for i in starts if titles[lines[i]] == name]
-    if stored is None or not at:
-        return None
-    return lines[at[0]:next((i for i in starts if i > at[0]), len(lines))], stored
+    starts = [i for i, line in enumerate(lines) if line in titles] + [len(lines)]
+    return {titles[lines[i]]: (lines[i:j], stored[titles[lines[i]]])
+            for i, j in zip(starts, starts[1:]) if titles[lines[i]] in stored}
 
 
 def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None) -> pathlib.Path:
@@ -192,6 +190,7 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
     Anything else without its run files is an unfinished run, named by the error."""
     out = pathlib.Path(out)
     body, shown, verdicts, kept = [], [], {}, []
+    earlier = _earlier(out)
     for name, part in PARTS.items():
         try:
             paths = find_specs(tasks_dir, name)
@@ -203,14 +202,15 @@ def write_report(out, tasks_dir="tasks", reproduce_seconds: float | None = None)
             continue
         shown += specs
         gone = [s.name for s in specs if not (out / s.name / results_lib.RUNS).exists()]
-        previous = _previous(out, name) if gone else None
-        if previous is not None and len(gone) == len(specs) and not hasattr(part, "kept_specs"):
+        previous = earlier.get(name) if gone else None
+        per_spec = hasattr(part, "kept_specs")  # rows per spec: those of the specs without run files are kept
+        if previous is not None and len(gone) == len(specs) and not per_spec:
             body += previous[0]
             verdicts[name] = previous[1]
             kept.append(name)
             continue
         extra = {}
-        if hasattr(part, "kept_specs"):  # rows per spec: those of the specs without run files are kept
+        if per_spec:
             extra["kept"] = part.kept_specs(previous[0], previous[1]["claims"], gone) if previous else {}
             if extra["kept"]:
                 named = (f"all {len(specs)} specs" if len(extra["kept"]) == len(specs)
