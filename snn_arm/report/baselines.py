@@ -20,7 +20,7 @@ from snn_arm import files, stats, suite
 from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
 from snn_arm.learners import plugins
-from snn_arm.report import beyond_xor, delayed
+from snn_arm.report import beyond_xor, delayed, thesis
 
 TITLE = "Deep-RL baselines on the same tasks"
 SPEC_GLOB = "baselines_*.toml"
@@ -259,7 +259,7 @@ def section(out, specs, rows) -> list[str]:
         lines += [""] + [f"- {r['claim'].split(': ', 1)[1]} — {r['verdict']}: {r['evidence']}"
                          for r in rows if r["spec"] == spec.name] + [""]
     lines += [f"- {r['claim']} — {r['verdict']}: {r['evidence']}" for r in rows if r["spec"] is None]
-    lines += ["", "How the verdicts are decided:", "", RULES, ""]
+    lines += ["", thesis.RULES_TITLE, "", RULES, ""]
     return lines
 
 

@@ -252,5 +252,5 @@ def section(out, specs, rows, kept=None) -> list[str]:
         mine = [r for r in rows if r["group"] == group]
         if mine:
             lines += [f"**{group}**", ""] + [f"- {r['claim']} — {r['verdict']}: {r['evidence']}" for r in mine] + [""]
-    lines += ["How the verdicts are decided:", "", TARGET_RULES, ""]
+    lines += [thesis.RULES_TITLE, "", TARGET_RULES, ""]
     return lines

@@ -18,6 +18,7 @@ import numpy as np
 from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
 from snn_arm import stats
+from snn_arm.report import thesis
 
 TITLE = "Beyond the thesis: delayed rewards"
 SPEC_GLOB = ("beyond_navigate*.toml", "beyond_maze*.toml", "beyond_cartpole*.toml", "beyond_pendulum*.toml")
@@ -60,7 +61,6 @@ PUBLISHED_SOURCE = ("Tassa et al. (2018), *DeepMind Control Suite*, arXiv:1801.0
 
 _BLOCK = "**{}** — "  # a spec's block in the Targets section starts with its name
 _BLOCK_START = re.compile(r"\*\*\S+\*\* — ")
-_RULES_TITLE = "How the verdicts are decided:"
 
 
 def is_new(method: spec_lib.Method) -> bool:
@@ -224,14 +224,14 @@ def section(out, specs, rows, kept=None) -> list[str]:
         lines += _navigate_section(out, spec) if spec.domain == "navigate" else _control_section(out, spec)
         lines += [f"- {row['target']} — {row['verdict']}: {row['evidence']}"
                   for row in rows if row["spec"] == spec.name] + [""]
-    lines += [_RULES_TITLE, "", RULES, ""]
+    lines += [thesis.RULES_TITLE, "", RULES, ""]
     return lines
 
 
 def kept_specs(lines: list[str], rows: list[dict], names) -> dict[str, tuple[list[str], list[dict]]]:
     """{spec: (its block, its claims)} for the specs of ``names`` whose block is in ``lines`` (this part's
     section of an earlier REPORT.md) and ``rows`` (its claims then)."""
-    starts = [i for i, line in enumerate(lines) if _BLOCK_START.match(line) or line == _RULES_TITLE]
+    starts = [i for i, line in enumerate(lines) if _BLOCK_START.match(line) or line == thesis.RULES_TITLE]
     kept = {}
     for name in names:
         at = [i for i in starts if lines[i].startswith(_BLOCK.format(name))]

@@ -186,13 +186,16 @@ def figures(out, specs) -> None:
                                      title="reach/complex_*: VF global (softmax), the four target rules (fig 5.8)")
 
 
+RULES_TITLE = "How the verdicts are decided:"  # every part's rules follow this line
+
+
 def section(out, specs, rows) -> list[str]:
     """The claims (``rows`` of ``claims``) with their verdicts and the rules behind them, as markdown lines."""
     lines = ["### Claims of the thesis", ""]
     for row in rows:
         details = f" ({row['details']})" if row.get("details") else ""
         lines += [f"- {row['claim']} — {row['verdict']}: {row['evidence']}{details}"]
-    lines += ["", "How the verdicts are decided:", "", CLAIM_RULES, ""]
+    lines += ["", RULES_TITLE, "", CLAIM_RULES, ""]
     if (pathlib.Path(out) / "fig5_8_complex.png").exists():
         lines += ["Figure 5.8, the complex-state tasks together:", "", "![fig5_8](fig5_8_complex.png)", ""]
     return lines
