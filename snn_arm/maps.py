@@ -193,6 +193,12 @@ def generate(seed) -> Layout:
     raise RuntimeError(f"map_seed {seed}: no solvable map in {MAX_DRAWS} draws")  # the tests check 200 seeds
 
 
+def moves(seed) -> int:
+    """Fewest moves of the end effector from the start to the target on the map of ``seed``
+    (``arm_path_moves``): how far a first hit is for an exploration that knows nothing yet."""
+    return arm_path_moves(grid_lib.parse(generate_map(seed)), START, N_LINKS)
+
+
 def generate_map(seed) -> str:
     """The text of the map of ``seed`` (``grid.parse``'s format), the same on any machine."""
     return generate(seed).text

@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from snn_arm import report, results
+from snn_arm import maps, report, results
 from snn_arm import spec as spec_lib
 from snn_arm.report import delayed
 
@@ -140,3 +140,25 @@ def test_the_part_has_every_kind_of_spec():
             assert s.runs >= 10
         elif s.task in ("default_sparse", "generated_sparse"):
             assert s.runs >= delayed.NAVIGATE_MIN_RUNS and s.episodes <= delayed.NAVIGATE_MAX_EPISODES
+
+
+def test_generated_maps_say_whether_finding_the_target_fails(monkeypatch):
+    """On maps per run the verdict's evidence splits the reliable runs by their map's path length (thirds
+    of the runs) and counts the other runs that never hit the target while learning."""
+    spec = spec_lib.parse_spec({"domain": "navigate", "task": "generated_sparse", "runs": 6, "episodes": 40,
+                                "methods": [{"name": "VF global, traces", "learner": "vf_global", "gamma": 0.9}]},
+                               name="beyond_navigate_generated")
+    moves = [maps.moves(spec_lib.run_task_kwargs(spec, r)["map_seed"]) for r in range(spec.runs)]
+    order = sorted(range(spec.runs), key=lambda r: (moves[r], r))  # shortest path first
+    hits = {r: np.zeros(spec.episodes, bool) for r in range(spec.runs)}
+    hits[order[0]][4:] = True    # reliable, first hit in episode 5
+    hits[order[1]][11:] = True   # reliable, first hit in episode 12
+    hits[order[3]][2] = True     # hit once while learning, not in its last 5 %
+    runs = [{"hit": hits[r], "steps": np.full(spec.episodes, 10), "wall_hit": np.zeros(spec.episodes, bool),
+             "return": np.zeros(spec.episodes), "wall_time": np.array(1.0)} for r in range(spec.runs)]
+    monkeypatch.setattr(delayed.results_lib, "load_runs", lambda out, s, m: runs)
+    (row,) = delayed.claims("unused", [spec])
+    band = [f"{moves[order[i]]}-{moves[order[i + 1]]} moves" for i in (0, 2, 4)]
+    assert row["verdict"] == "**missed**"
+    assert (f"(thirds of the runs): {band[0]} 2/2, {band[1]} 0/2, {band[2]} 0/2; 3 of the 4 other runs hit the "
+            "target in no episode of the 40, every reliable run first hit it by episode 12") in row["evidence"]

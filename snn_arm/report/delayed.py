@@ -15,9 +15,9 @@ import re
 
 import numpy as np
 
+from snn_arm import maps, stats
 from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
-from snn_arm import stats
 from snn_arm.report import thesis
 
 TITLE = "Beyond the thesis: delayed rewards"
@@ -110,8 +110,13 @@ def _best(rows, key):
     return max(new, key=key) if new else None
 
 
+def most_reliable(rows):
+    """The best new learner of navigate ``rows``: most reliable runs, then the highest hit rate's lower bound."""
+    return _best(rows, key=lambda row: (row[1], row[3][0]))
+
+
 def navigate_verdict(spec, rows) -> tuple[str, str]:
-    best = _best(rows, key=lambda row: (row[1], row[3][0]))
+    best = most_reliable(rows)
     if best is None:
         return "no new learner in this spec", ""
     m, reliable, n = best[0], best[1], best[2]
@@ -157,10 +162,34 @@ def _navigate_section(out, spec) -> list[str]:
     return lines
 
 
+def discovery(out, spec, method) -> str:
+    """On a spec whose runs play their own maps: the reliable runs among the thirds of the runs sorted by
+    their map's shortest path to the target, and whether the others ever hit it while learning. With a
+    sparse reward nothing is learned before a first hit, so these say whether finding the target is
+    what fails."""
+    runs = _runs(out, spec, method)
+    moves = np.array([maps.moves(spec_lib.run_task_kwargs(spec, r)["map_seed"]) for r in range(len(runs))])
+    reliable = np.array([_tail(run, "hit", spec).mean() >= NAVIGATE_HITS for run in runs])
+    hits = np.array([int(np.sum(run["hit"])) for run in runs])
+    thirds = np.array_split(np.argsort(moves, kind="stable"), 3)
+    text = "reliable runs by their map's shortest path to the target (thirds of the runs): " + ", ".join(
+        f"{moves[t].min()}-{moves[t].max()} moves {reliable[t].sum()}/{t.size}" for t in thirds if t.size)
+    others = ~reliable
+    if others.any():
+        text += (f"; {int((hits[others] == 0).sum())} of the {int(others.sum())} other runs hit the target in no "
+                 f"episode of the {spec.episodes}")
+    if reliable.any():
+        first = max(int(np.argmax(run["hit"])) + 1 for run, ok in zip(runs, reliable) if ok)
+        text += f", every reliable run first hit it by episode {first}"
+    return text
+
+
 def _navigate_claim(out, spec) -> dict:
     rows = navigate_rows(out, spec)
     if is_sparse(spec) and not spec.task.startswith("maze"):
         verdict, evidence = navigate_verdict(spec, rows)
+        if spec_lib.maps_per_run(spec) and most_reliable(rows):
+            evidence += "; " + discovery(out, spec, most_reliable(rows)[0])
         return {"claim": "Target (sparse navigation)", "verdict": verdict, "evidence": evidence}
     best = max(rows, key=lambda row: row[3][0])  # the goal asks what any method reaches
     reached = best[3][0] >= MAZE_HITS
