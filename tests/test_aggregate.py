@@ -18,8 +18,8 @@ COMMITTED = ROOT / "renders" / "random_policy.json"
 # --- families --------------------------------------------------------------------------
 
 def test_every_learner_has_its_family_and_an_unknown_one_is_other():
-    assert [plugins.family(n) for n in ("vf_local", "vf_global", "vf_global_explore", "reinforce", "actor_critic",
-                                        "reinforce_mc")] == ["SNN rules"] * 6
+    assert [plugins.family(n) for n in ("vf_local", "vf_global", "vf_global_explore", "vf_global_novelty", "reinforce",
+                                        "actor_critic", "reinforce_mc")] == ["SNN rules"] * 7
     assert plugins.family("cma_es") == "black box"
     assert [plugins.family(n) for n in ("ppo", "a2c")] == ["deep RL"] * 2
     assert plugins.family("one_plus_one_es") == plugins.family(plugins.EXTERNAL) == "plug-in / external"

@@ -32,7 +32,8 @@ EXTERNAL = "external"
 # weights, and the deep-RL baselines (Stable-Baselines3's, snn_arm.learners.deep). Any other learner,
 # a plug-in or an agent recorded by snn_arm.gym.Recorder (EXTERNAL), is in OTHER.
 FAMILIES = {
-    "SNN rules": ("vf_local", "vf_global", "vf_global_explore", "reinforce", "actor_critic", "reinforce_mc"),
+    "SNN rules": ("vf_local", "vf_global", "vf_global_explore", "vf_global_novelty", "reinforce", "actor_critic",
+                  "reinforce_mc"),
     "black box": ("cma_es",),
     "deep RL": ("ppo", "a2c"),
 }
