@@ -39,6 +39,7 @@ BESIDE = {
     "baselines_reach_complex_parity": "beyond_parity_hidden",
     "baselines_navigate_default": "fig5_12_navigate",
     "baselines_navigate_sparse": "beyond_navigate_sparse",
+    "baselines_navigate_generated": "beyond_navigate_generated",
     "baselines_navigate_maze": "beyond_maze",
     "baselines_cartpole_balance": "beyond_cartpole",
     "baselines_cartpole_swingup": "beyond_cartpole_swingup",
