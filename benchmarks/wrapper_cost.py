@@ -32,9 +32,10 @@ import numpy as np
 from snn_arm import files, learners, results
 from snn_arm import spec as spec_lib
 from snn_arm.learners import deep
+from snn_arm.report import baselines
 from snn_arm.suite import control as control_lib
 
-OUT = pathlib.Path("renders/report/wrapper_cost")
+OUT = pathlib.Path("renders/report") / baselines.WRAPPER_COST  # where the report's baselines page reads it
 
 
 class Continuous(gymnasium.Env):

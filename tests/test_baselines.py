@@ -120,3 +120,49 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
     assert rows["baselines_cartpole_swingup"]["verdict"] == "**not compared**"
     assert "beyond_cartpole: Target (missed by the report's methods: best method M" in \
         rows["baselines_cartpole_balance"]["claim"]
+
+
+def test_the_wrapper_s_cost_is_continuous_ppo_minus_the_spec_s_ppo_run_by_run(tmp_path):
+    """benchmarks/wrapper_cost.py's summary (PPO on dm_control's own task) against the spec's PPO through
+    bins and bits, run r against run r: above 0 throughout, the wrapper costs; mixed, no resolved cost; a
+    summary missing or of another episode budget, not compared (saying what to run); other tasks no row."""
+    import json
+
+    from snn_arm.report import baselines
+
+    def folder(name, ppo, runs=3):
+        spec = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True, runs=runs)
+        key = "last5_return_per_run" if name.startswith(("baselines_cartpole", "baselines_pendulum")) else \
+            "last5_final_distance_per_run"
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "results.json").write_text(json.dumps({"spec": spec.to_dict(), "methods": {
+            "PPO": {"learner": "ppo", key: ppo}, "A2C": {"learner": "a2c", key: [0.0] * runs}}}))
+        return spec
+
+    def continuous(spec, per_run, episodes=None):
+        (tmp_path / baselines.WRAPPER_COST).mkdir(exist_ok=True)
+        (tmp_path / baselines.WRAPPER_COST / f"{spec.name}.json").write_text(json.dumps(
+            {"spec": spec.name, "episodes": episodes or spec.episodes, "last5_return_per_run": per_run}))
+
+    balance = folder("baselines_cartpole_balance", [900.0, 910.0, 920.0])
+    continuous(balance, [950.0, 960.0, 970.0])  # 50 more in every run
+    swingup = folder("baselines_cartpole_swingup", [400.0, 410.0, 420.0])
+    continuous(swingup, [410.0, 400.0, 420.0])  # +10, -10, 0
+    pendulum = folder("baselines_pendulum_swingup", [10.0, 20.0, 30.0])  # no summary
+    reach = folder("baselines_reach_constant", [1.0, 2.0, 3.0])
+    continuous(reach, [0.0, 0.0, 0.0])  # not a dm_control task: ignored
+    rows = {r["spec"]: r for r in baselines.wrapper_claims(tmp_path, [balance, swingup, pendulum, reach])}
+    assert set(rows) == {"baselines_cartpole_balance", "baselines_cartpole_swingup", "baselines_pendulum_swingup"}
+    assert rows["baselines_cartpole_balance"]["verdict"] == "**the wrapper costs**"
+    evidence = rows["baselines_cartpole_balance"]["evidence"]
+    assert "960.000 [" in evidence and "910.000 [" in evidence
+    assert "run by run: 50.000 [50.000, 50.000]" in evidence
+    assert "A3C (state) 951.6, D4PG (pixels) 992.8" in evidence  # Tassa et al. 2018, via PlaNet's Table 1
+    assert rows["baselines_cartpole_swingup"]["verdict"] == "**no cost the runs resolve**"
+    assert rows["baselines_pendulum_swingup"]["verdict"] == "**not compared**"
+    assert "python benchmarks/wrapper_cost.py tasks/baselines_pendulum_swingup.toml" in \
+        rows["baselines_pendulum_swingup"]["evidence"]
+    continuous(balance, [950.0, 960.0, 970.0], episodes=10)  # a scaled-down measurement is not the spec's
+    rows = {r["spec"]: r for r in baselines.wrapper_claims(tmp_path, [balance])}
+    assert rows["baselines_cartpole_balance"]["verdict"] == "**not compared**"
+    assert "10 episodes a run" in rows["baselines_cartpole_balance"]["evidence"]

@@ -48,6 +48,7 @@ BESIDE = {
 SOLVED_HITS = 0.9  # reach and navigate/default: solved at a mean sampled hit rate >= this over the last 5 %
 MISSED = ("**missed**", "**not reached**")  # the report's verdicts of a target its methods miss
 TARGET_GROUPS = (beyond_xor.HIDDEN, beyond_xor.EXPLORATION)  # its targets of learning (not its cost's)
+WRAPPER_COST = "wrapper_cost"  # benchmarks/wrapper_cost.py's folder in the report folder: PPO without the wrapper
 # Report targets on a spec no baselines spec sits beside, whose task one does at a larger budget: the
 # exploration targets (5 000 episodes) beside the constant reach tasks' baselines (25 000 and 50 000).
 ALSO_BESIDE = {"beyond_constant_exploration": "baselines_reach_constant",
@@ -73,6 +74,11 @@ RULES = f"""\
   limit* when a deep-RL method solves the task by the rule above (the report's own target rule on dm_control's tasks
   and the maze), else *the task as posed is the limit* (as far as these baselines, at their spec's hyperparameters,
   show).
+- *Is the wrapper the bottleneck?* (dm_control's tasks): PPO with the spec's hyperparameters, `repeat` and run seeds
+  on dm_control's own task — its float observation flattened, its continuous force from a Gaussian policy
+  (`benchmarks/wrapper_cost.py`) — against the spec's PPO through the bins and bits, run r against run r: *the
+  wrapper costs* when the 95 % interval of continuous minus bins is above 0, *helps* when below, else no cost the
+  runs resolve.
 """
 
 
@@ -238,6 +244,40 @@ def target_claims(out, specs) -> list[dict]:
     return rows
 
 
+def wrapper_claims(out, specs) -> list[dict]:
+    """Per dm_control baselines spec with results: PPO on dm_control's own task (continuous observation and
+    force, ``benchmarks/wrapper_cost.py``'s summary) against the spec's PPO through bins and bits, run by run
+    (the same run seeds, so run r's episodes start in the same states), beside the published returns."""
+    rows = []
+    for spec in specs:
+        ppo = next((m for m in (_summary(out, spec.name) or {"methods": {}})["methods"].values()
+                    if m["learner"] == "ppo"), None)
+        if suite.score(spec.domain) != "return" or ppo is None:
+            continue
+        row = {"claim": f"{spec.domain}/{spec.task}: is the wrapper the bottleneck?", "spec": spec.name}
+        path = pathlib.Path(out) / WRAPPER_COST / f"{spec.name}.json"
+        ours = files.read_json(path, "wrapper-cost summary") if path.exists() else None
+        if ours is None or ours["episodes"] != spec.episodes:
+            why = (f"not measured yet: python benchmarks/wrapper_cost.py tasks/{spec.name}.toml" if ours is None
+                   else f"{path} holds {ours['episodes']} episodes a run, the spec {spec.episodes}: rerun it")
+            rows.append({**row, "verdict": "**not compared**", "evidence": why})
+            continue
+        continuous = np.asarray(ours["last5_return_per_run"], float)
+        wrapped = np.asarray(ppo["last5_return_per_run"], float)
+        n = min(continuous.size, wrapped.size)
+        d = stats.bootstrap_ci(continuous[:n] - wrapped[:n])
+        verdict = ("the wrapper costs" if d[1] > 0 else "the wrapper helps" if d[2] < 0
+                   else "no cost the runs resolve")
+        published = ", ".join(f"{agent} {v:.1f}" for agent, v in delayed.PUBLISHED[(spec.domain, spec.task)].items())
+        rows.append({**row, "verdict": f"**{verdict}**",
+                     "evidence": f"PPO on dm_control's own task (its float observation, a Gaussian force), "
+                                 f"{n} runs x {spec.episodes} episodes: {stats.fmt_ci(*stats.bootstrap_ci(continuous))}"
+                                 f"; through the bins and bits: {stats.fmt_ci(*stats.bootstrap_ci(wrapped))}; "
+                                 f"continuous minus bins, run by run: {stats.fmt_ci(*d)} (return over the last 5 %; "
+                                 f"published after {delayed.PUBLISHED_EPISODES:,} episodes: {published})"})
+    return rows
+
+
 def target_section(rows) -> list[str]:
     if not rows:
         return []
@@ -245,7 +285,7 @@ def target_section(rows) -> list[str]:
             + [f"- {r['claim']} — {r['verdict']}: {r['evidence']}" for r in rows] + [""])
 
 
-def section(out, specs, rows) -> list[str]:
+def section(out, specs, rows, wrapper=()) -> list[str]:
     lines = ["### Deep RL beside the spiking network", ""]
     for spec, name, beside, ours, theirs in _pairs(out, specs):
         key, _ = metric(spec)
@@ -260,6 +300,9 @@ def section(out, specs, rows) -> list[str]:
         lines += [""] + [f"- {r['claim'].split(': ', 1)[1]} — {r['verdict']}: {r['evidence']}"
                          for r in rows if r["spec"] == spec.name] + [""]
     lines += [f"- {r['claim']} — {r['verdict']}: {r['evidence']}" for r in rows if r["spec"] is None]
+    if wrapper:
+        lines += ["", "### Is the wrapper the bottleneck?", ""]
+        lines += [f"- {r['claim']} — {r['verdict']}: {r['evidence']}" for r in wrapper]
     lines += ["", thesis.RULES_TITLE, "", RULES, ""]
     return lines
 
@@ -306,11 +349,12 @@ def write(out, tasks_dir="tasks") -> pathlib.Path:
     if not specs:
         raise FileNotFoundError(f"no results in {out} of any baselines spec ({tasks_dir}/{SPEC_GLOB})")
     rows, targets, label = claims(out, specs), target_claims(out, specs), _label(specs, tasks_dir)
-    lines = [f"# {TITLE}", "", f"> {label}", ""] + target_section(targets) + section(out, specs, rows)
+    wrapper = wrapper_claims(out, specs)
+    lines = [f"# {TITLE}", "", f"> {label}", ""] + target_section(targets) + section(out, specs, rows, wrapper)
     for spec in specs:
         pngs = sorted((out / spec.name).glob("figures/*.png"), key=lambda p: (p.stem != "versus_snn", p.stem))
         lines += [f"![{png.stem}]({png.relative_to(out).as_posix()})" for png in pngs] + [""]
-    files.write_json(out / VERDICTS, {"label": label, "claims": rows + targets}, indent=1)
+    files.write_json(out / VERDICTS, {"label": label, "claims": rows + targets + wrapper}, indent=1)
     path = out / PAGE
     files.atomic_write(path, lambda f: f.write("\n".join(lines).encode()))
     return path
