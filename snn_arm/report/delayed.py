@@ -188,8 +188,9 @@ def _navigate_claim(out, spec) -> dict:
     rows = navigate_rows(out, spec)
     if is_sparse(spec) and not spec.task.startswith("maze"):
         verdict, evidence = navigate_verdict(spec, rows)
-        if spec_lib.maps_per_run(spec) and most_reliable(rows):
-            evidence += "; " + discovery(out, spec, most_reliable(rows)[0])
+        best = most_reliable(rows)
+        if spec_lib.maps_per_run(spec) and best:
+            evidence += "; " + discovery(out, spec, best[0])
         return {"claim": "Target (sparse navigation)", "verdict": verdict, "evidence": evidence}
     best = max(rows, key=lambda row: row[3][0])  # the goal asks what any method reaches
     reached = best[3][0] >= MAZE_HITS
