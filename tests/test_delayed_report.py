@@ -162,3 +162,35 @@ def test_generated_maps_say_whether_finding_the_target_fails(monkeypatch):
     assert row["verdict"] == "**missed**"
     assert (f"(thirds of the runs): {band[0]} 2/2, {band[1]} 0/2, {band[2]} 0/2; 3 of the 4 other runs hit the "
             "target in no episode of the 40, every reliable run first hit it by episode 12") in row["evidence"]
+
+
+def test_a_variant_on_the_same_maps_is_counted_map_by_map(tmp_path, monkeypatch):
+    """A spec whose runs played the same maps as another finished one (the same env seeds) says, from the
+    two summaries, on how many maps each is reliable where the other is not; a spec on other maps is not
+    compared."""
+    def spec(name, seed, method):
+        return spec_lib.parse_spec({"domain": "navigate", "task": "generated_sparse", "runs": 4, "episodes": 40,
+                                    "seed": seed, "methods": [{"name": method, "learner": "vf_global",
+                                                               "gamma": 0.9}]}, name=name)
+
+    def summary(s, hit_rates):
+        seeds = [{"env": spec_lib.run_task_kwargs(s, r)["map_seed"]} for r in range(s.runs)]
+        (s_method,) = s.methods
+        (tmp_path / s.name).mkdir()
+        (tmp_path / s.name / "results.json").write_text(json.dumps({"methods": {s_method.name: {
+            "seeds": seeds, "last5_hit_rate_per_run": hit_rates}}}))
+
+    plain, variant = spec("plain", 0, "traces"), spec("variant", 0, "traces, bonus")
+    elsewhere = spec("elsewhere", 1, "traces")  # seed 1: other maps
+    summary(plain, [1.0, 0.0, 0.0, 0.9])        # reliable on maps 0 and 3 (0.9 is reliable)
+    summary(variant, [1.0, 1.0, 0.95, 0.5])     # reliable on maps 0, 1, 2
+    summary(elsewhere, [1.0, 1.0, 1.0, 1.0])
+    monkeypatch.setattr(delayed.results_lib, "load_runs", lambda out, s, m: [
+        {"hit": np.ones(40, bool), "steps": np.full(40, 10), "wall_hit": np.zeros(40, bool),
+         "return": np.zeros(40), "wall_time": np.array(1.0)} for _ in range(4)])
+    rows = {row["spec"]: row["evidence"] for row in delayed.claims(tmp_path, [plain, variant, elsewhere])}
+    assert rows["variant"].endswith("; on the same 4 maps as plain's traces (2 reliable runs): reliable here and "
+                                    "not there 2, there and not here 1")
+    assert rows["plain"].endswith("; on the same 4 maps as variant's traces, bonus (3 reliable runs): reliable "
+                                  "here and not there 1, there and not here 2")
+    assert "on the same" not in rows["elsewhere"]

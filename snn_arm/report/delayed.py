@@ -15,7 +15,7 @@ import re
 
 import numpy as np
 
-from snn_arm import maps, stats
+from snn_arm import files, maps, stats
 from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
 from snn_arm.report import thesis
@@ -184,13 +184,47 @@ def discovery(out, spec, method) -> str:
     return text
 
 
-def _navigate_claim(out, spec) -> dict:
+def _summary_reliable(out, spec) -> tuple[list[int], dict[str, np.ndarray]] | None:
+    """A finished spec's env seeds (its runs' maps) and, per new learner, which runs are reliable, read
+    from its summary (results.json; a committed folder keeps no run files); None while unfinished."""
+    path = pathlib.Path(out) / spec.name / "results.json"
+    if not path.exists():
+        return None
+    methods = files.read_json(path, "results file")["methods"]
+    seeds = [s["env"] for s in next(iter(methods.values()))["seeds"]]
+    return seeds, {m.name: np.asarray(methods[m.name]["last5_hit_rate_per_run"]) >= NAVIGATE_HITS
+                   for m in spec.methods if is_new(m) and m.name in methods}
+
+
+def same_maps(out, spec, method, specs) -> str:
+    """Beside every other finished spec of ``specs`` whose runs played the same maps (the same env seeds):
+    how many maps ``method`` hits reliably and that spec's best new learner (most reliable runs) does not,
+    and the reverse, so that a variant's gain is counted map by map ("" when there is none)."""
+    here = _summary_reliable(out, spec)
+    if here is None:
+        return ""
+    seeds, mine = here[0], here[1][method.name]
+    texts = []
+    for other in specs:
+        there = _summary_reliable(out, other) if other.name != spec.name and spec_lib.maps_per_run(other) else None
+        if there is None or there[0] != seeds or not there[1]:
+            continue
+        name, theirs = max(there[1].items(), key=lambda item: item[1].sum())
+        texts.append(f"on the same {len(seeds)} maps as {other.name}'s {name} ({theirs.sum()} reliable runs): "
+                     f"reliable here and not there {int((mine & ~theirs).sum())}, there and not here "
+                     f"{int((theirs & ~mine).sum())}")
+    return "; ".join(texts)
+
+
+def _navigate_claim(out, spec, specs) -> dict:
     rows = navigate_rows(out, spec)
     if is_sparse(spec) and not spec.task.startswith("maze"):
         verdict, evidence = navigate_verdict(spec, rows)
         best = most_reliable(rows)
         if spec_lib.maps_per_run(spec) and best:
             evidence += "; " + discovery(out, spec, best[0])
+            beside = same_maps(out, spec, best[0], specs)
+            evidence += f"; {beside}" if beside else ""
         return {"claim": "Target (sparse navigation)", "verdict": verdict, "evidence": evidence}
     best = max(rows, key=lambda row: row[3][0])  # the goal asks what any method reaches
     reached = best[3][0] >= MAZE_HITS
@@ -237,7 +271,7 @@ def claims(out, specs, kept=None) -> list[dict]:
         if spec.name in (kept or {}):
             rows += kept[spec.name][1]
             continue
-        row = _navigate_claim(out, spec) if spec.domain == "navigate" else _control_claim(out, spec)
+        row = _navigate_claim(out, spec, specs) if spec.domain == "navigate" else _control_claim(out, spec)
         if row is not None:
             rows.append({**row, "claim": f"{spec.name}: {row['claim']}", "target": row["claim"], "spec": spec.name})
     return rows
