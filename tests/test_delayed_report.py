@@ -154,14 +154,21 @@ def test_generated_maps_say_whether_finding_the_target_fails(monkeypatch):
     hits[order[0]][4:] = True    # reliable, first hit in episode 5
     hits[order[1]][11:] = True   # reliable, first hit in episode 12
     hits[order[3]][2] = True     # hit once while learning, not in its last 5 %
+    # The closest episode end of each run that never hits: 4, 2 and 7 moves (median 4); a hit ends at 0.
+    closest = {order[2]: 4, order[4]: 2, order[5]: 7}
+    ends = {r: np.where(hits[r], 0.0, 9.0) for r in range(spec.runs)}
+    for r, moves_left in closest.items():
+        ends[r][[3, 30]] = moves_left, moves_left + 1
     runs = [{"hit": hits[r], "steps": np.full(spec.episodes, 10), "wall_hit": np.zeros(spec.episodes, bool),
-             "return": np.zeros(spec.episodes), "wall_time": np.array(1.0)} for r in range(spec.runs)]
+             "return": np.zeros(spec.episodes), "final_distance": ends[r], "wall_time": np.array(1.0)}
+            for r in range(spec.runs)]
     monkeypatch.setattr(delayed.results_lib, "load_runs", lambda out, s, m: runs)
     (row,) = delayed.claims("unused", [spec])
     band = [f"{moves[order[i]]}-{moves[order[i + 1]]} moves" for i in (0, 2, 4)]
     assert row["verdict"] == "**missed**"
     assert (f"(thirds of the runs): {band[0]} 2/2, {band[1]} 0/2, {band[2]} 0/2; 3 of the 4 other runs hit the "
-            "target in no episode of the 40, every reliable run first hit it by episode 12") in row["evidence"]
+            "target in no episode of the 40 (the closest any of their episodes ended to it: 2-7 moves, median 4), "
+            "every reliable run first hit it by episode 12") in row["evidence"]
 
 
 def test_a_variant_on_the_same_maps_is_counted_map_by_map(tmp_path, monkeypatch):

@@ -164,9 +164,9 @@ def _navigate_section(out, spec) -> list[str]:
 
 def discovery(out, spec, method) -> str:
     """On a spec whose runs play their own maps: the reliable runs among the thirds of the runs sorted by
-    their map's shortest path to the target, and whether the others ever hit it while learning. With a
-    sparse reward nothing is learned before a first hit, so these say whether finding the target is
-    what fails."""
+    their map's shortest path to the target, whether the others ever hit it while learning, and how near
+    to it those that never did ended an episode. With a sparse reward nothing is learned before a first
+    hit, so these say whether finding the target is what fails, and where."""
     runs = _runs(out, spec, method)
     moves = np.array([maps.moves(spec_lib.run_task_kwargs(spec, r)["map_seed"]) for r in range(len(runs))])
     reliable = np.array([_tail(run, "hit", spec).mean() >= NAVIGATE_HITS for run in runs])
@@ -174,10 +174,14 @@ def discovery(out, spec, method) -> str:
     thirds = np.array_split(np.argsort(moves, kind="stable"), 3)
     text = "reliable runs by their map's shortest path to the target (thirds of the runs): " + ", ".join(
         f"{moves[t].min()}-{moves[t].max()} moves {reliable[t].sum()}/{t.size}" for t in thirds if t.size)
-    others = ~reliable
+    others, never = ~reliable, hits == 0
     if others.any():
-        text += (f"; {int((hits[others] == 0).sum())} of the {int(others.sum())} other runs hit the target in no "
+        text += (f"; {int(never[others].sum())} of the {int(others.sum())} other runs hit the target in no "
                  f"episode of the {spec.episodes}")
+    if never.any():  # how near they came: an episode's final distance is its last free cell's
+        closest = np.array([np.min(run["final_distance"]) for run, no in zip(runs, never) if no])
+        text += (f" (the closest any of their episodes ended to it: {closest.min():.0f}-{closest.max():.0f} moves, "
+                 f"median {np.median(closest):g})")
     if reliable.any():
         first = max(int(np.argmax(run["hit"])) + 1 for run, ok in zip(runs, reliable) if ok)
         text += f", every reliable run first hit it by episode {first}"
