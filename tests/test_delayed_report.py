@@ -133,6 +133,8 @@ def test_the_part_has_every_kind_of_spec():
     assert set(delayed.PUBLISHED) == set(delayed.RETURN_TARGETS)  # every target shown with its published scale
     assert any("grid" in s.task_kwargs for s in specs if s.task == "default_sparse")
     assert any(spec_lib.maps_per_run(s) for s in specs if s.task == "generated_sparse")  # maps nobody tuned for
+    generated = [s for s in specs if spec_lib.maps_per_run(s)]
+    assert len(generated) >= 2 and len({(s.task, s.seed, s.runs) for s in generated}) == 1  # variants on the same maps
     assert {s.task_kwargs.get("collision", "end_effector") for s in specs if s.task.startswith("maze")} == {
         "end_effector", "arm"}
     for s in specs:
