@@ -61,6 +61,12 @@ def summary_spec(out) -> Spec:
     return _spec_in(path, "results", key="spec") if path.exists() else read_spec(out)
 
 
+def read_summary(out) -> dict | None:
+    """A folder's summary (results.json, ``summarise``), or None while it has none (not run, or unfinished)."""
+    path = pathlib.Path(out) / "results.json"
+    return files.read_json(path, "results file") if path.exists() else None
+
+
 RUNS = "runs"  # a folder's run files, in one subfolder per method
 
 

@@ -183,11 +183,10 @@ def test_a_variant_on_the_same_maps_is_counted_map_by_map(tmp_path, monkeypatch)
                                                                "gamma": 0.9}]}, name=name)
 
     def summary(s, hit_rates):
-        seeds = [{"env": spec_lib.run_task_kwargs(s, r)["map_seed"]} for r in range(s.runs)]
         (s_method,) = s.methods
         (tmp_path / s.name).mkdir()
         (tmp_path / s.name / "results.json").write_text(json.dumps({"methods": {s_method.name: {
-            "seeds": seeds, "last5_hit_rate_per_run": hit_rates}}}))
+            "last5_hit_rate_per_run": hit_rates}}}))
 
     plain, variant = spec("plain", 0, "traces"), spec("variant", 0, "traces, bonus")
     elsewhere = spec("elsewhere", 1, "traces")  # seed 1: other maps

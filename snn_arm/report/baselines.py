@@ -83,8 +83,7 @@ RULES = f"""\
 
 
 def _summary(out, name) -> dict | None:
-    path = pathlib.Path(out) / name / "results.json"
-    return files.read_json(path, "results file") if path.exists() else None
+    return results_lib.read_summary(pathlib.Path(out) / name)
 
 
 def metric(spec: spec_lib.Spec) -> tuple[str, int]:

@@ -15,7 +15,7 @@ import re
 
 import numpy as np
 
-from snn_arm import files, maps, stats
+from snn_arm import maps, stats
 from snn_arm import results as results_lib
 from snn_arm import spec as spec_lib
 from snn_arm.report import thesis
@@ -168,7 +168,7 @@ def discovery(out, spec, method) -> str:
     to it those that never did ended an episode. With a sparse reward nothing is learned before a first
     hit, so these say whether finding the target is what fails, and where."""
     runs = _runs(out, spec, method)
-    moves = np.array([maps.moves(spec_lib.run_task_kwargs(spec, r)["map_seed"]) for r in range(len(runs))])
+    moves = np.array([maps.moves(seed) for seed in _map_seeds(spec)])
     reliable = np.array([_tail(run, "hit", spec).mean() >= NAVIGATE_HITS for run in runs])
     hits = np.array([int(np.sum(run["hit"])) for run in runs])
     thirds = np.array_split(np.argsort(moves, kind="stable"), 3)
@@ -188,32 +188,36 @@ def discovery(out, spec, method) -> str:
     return text
 
 
-def _summary_reliable(out, spec) -> tuple[list[int], dict[str, np.ndarray]] | None:
-    """A finished spec's env seeds (its runs' maps) and, per new learner, which runs are reliable, read
-    from its summary (results.json; a committed folder keeps no run files); None while unfinished."""
-    path = pathlib.Path(out) / spec.name / "results.json"
-    if not path.exists():
+def _map_seeds(spec) -> list[int]:
+    """The map seed of each run of a spec whose runs play their own maps."""
+    return [spec_lib.run_task_kwargs(spec, r)["map_seed"] for r in range(spec.runs)]
+
+
+def _summary_reliable(out, spec) -> dict[str, np.ndarray] | None:
+    """Per new learner of a finished spec, which runs are reliable, read from its summary (a committed
+    folder keeps no run files); None while unfinished."""
+    summary = results_lib.read_summary(pathlib.Path(out) / spec.name)
+    if summary is None:
         return None
-    methods = files.read_json(path, "results file")["methods"]
-    seeds = [s["env"] for s in next(iter(methods.values()))["seeds"]]
-    return seeds, {m.name: np.asarray(methods[m.name]["last5_hit_rate_per_run"]) >= NAVIGATE_HITS
-                   for m in spec.methods if is_new(m) and m.name in methods}
+    return {m.name: np.asarray(summary["methods"][m.name]["last5_hit_rate_per_run"]) >= NAVIGATE_HITS
+            for m in spec.methods if is_new(m) and m.name in summary["methods"]}
 
 
 def same_maps(out, spec, method, specs) -> str:
-    """Beside every other finished spec of ``specs`` whose runs played the same maps (the same env seeds):
+    """Beside every other finished spec of ``specs`` whose runs played the same maps (the same map seeds):
     how many maps ``method`` hits reliably and that spec's best new learner (most reliable runs) does not,
     and the reverse, so that a variant's gain is counted map by map ("" when there is none)."""
     here = _summary_reliable(out, spec)
     if here is None:
         return ""
-    seeds, mine = here[0], here[1][method.name]
+    seeds, mine = _map_seeds(spec), here[method.name]
     texts = []
     for other in specs:
-        there = _summary_reliable(out, other) if other.name != spec.name and spec_lib.maps_per_run(other) else None
-        if there is None or there[0] != seeds or not there[1]:
+        same = other.name != spec.name and spec_lib.maps_per_run(other) and _map_seeds(other) == seeds
+        there = _summary_reliable(out, other) if same else None
+        if not there:
             continue
-        name, theirs = max(there[1].items(), key=lambda item: item[1].sum())
+        name, theirs = max(there.items(), key=lambda item: item[1].sum())
         texts.append(f"on the same {len(seeds)} maps as {other.name}'s {name} ({theirs.sum()} reliable runs): "
                      f"reliable here and not there {int((mine & ~theirs).sum())}, there and not here "
                      f"{int((theirs & ~mine).sum())}")
