@@ -45,12 +45,14 @@ def test_every_baselines_spec_poses_the_task_of_the_spec_it_sits_beside():
         assert {k: getattr(ours, k) for k in same} == {k: getattr(theirs, k) for k in same}, name
         assert ours.runs >= (10 if suite.score(ours.domain) == "return" else 30), name
         assert [m.learner for m in ours.methods] == ["ppo", "a2c"], name
-    # The report's targets judged by a baselines spec at a larger budget: the same task, more episodes.
+    # The report's targets judged by a baselines spec at the same or a larger budget: the same task, as
+    # many episodes or more; at as many, the same seed (the same maps on the generated ones).
     for target, name in baselines.ALSO_BESIDE.items():
         ours = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True)
         theirs = spec_lib.load_spec(ROOT / "tasks" / f"{target}.toml", stored=True)
         assert (ours.domain, ours.task, ours.task_kwargs) == (theirs.domain, theirs.task, theirs.task_kwargs), name
-        assert ours.episodes > theirs.episodes, name
+        assert ours.episodes > theirs.episodes or {k: getattr(ours, k) for k in same} == \
+            {k: getattr(theirs, k) for k in same}, name
 
 
 def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_path):
@@ -99,6 +101,10 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
         (tmp_path / name / "results.json").write_text(json.dumps({"spec": spec.to_dict(), "methods": {
             method: {"learner": method.lower(), key: r, "last5_final_distance_per_run": [1.0, 2.0, 3.0]}
             for method, r in methods.items()}}))
+    for target in ("beyond_constant_exploration", "beyond_constant_exploration_complex"):  # their budgets
+        (tmp_path / target).mkdir()
+        (tmp_path / target / "spec.json").write_text(json.dumps(
+            spec_lib.load_spec(ROOT / "tasks" / f"{target}.toml", stored=True).to_dict()))
     made = baselines.target_claims(tmp_path, specs)
     rows = {r["spec"]: r for r in made}
     assert len(rows) == len(made)  # one row a target

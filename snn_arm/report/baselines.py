@@ -49,10 +49,13 @@ SOLVED_HITS = 0.9  # reach and navigate/default: solved at a mean sampled hit ra
 MISSED = ("**missed**", "**not reached**")  # the report's verdicts of a target its methods miss
 TARGET_GROUPS = (beyond_xor.HIDDEN, beyond_xor.EXPLORATION)  # its targets of learning (not its cost's)
 WRAPPER_COST = "wrapper_cost"  # benchmarks/wrapper_cost.py's folder in the report folder: PPO without the wrapper
-# Report targets on a spec no baselines spec sits beside, whose task one does at a larger budget: the
-# exploration targets (5 000 episodes) beside the constant reach tasks' baselines (25 000 and 50 000).
+# Report targets on a spec no baselines spec sits beside, whose task one poses at the same or a larger
+# budget: the exploration targets (5 000 episodes) beside the constant reach tasks' baselines (25 000 and
+# 50 000), and the novelty variant on the generated maps (the same 30 maps and episodes as the spec the
+# generated maps' baselines sit beside).
 ALSO_BESIDE = {"beyond_constant_exploration": "baselines_reach_constant",
-               "beyond_constant_exploration_complex": "baselines_reach_complex_constant"}
+               "beyond_constant_exploration_complex": "baselines_reach_complex_constant",
+               "beyond_navigate_generated_novelty": "baselines_navigate_generated"}
 
 RULES = f"""\
 - Each baselines spec is compared with the spec it sits beside ({", ".join(f"`{b}`" for b in BESIDE.values())}),
@@ -69,11 +72,11 @@ RULES = f"""\
   the maze at a mean hit rate >= {delayed.MAZE_HITS:.0%}; reach and navigate/default at a mean sampled hit rate
   >= {SOLVED_HITS:.0%} over the last 5 %.
 - *The report's missed targets*: each target of REPORT.md (its `verdicts.json`) that the report's methods miss (a
-  beyond-XOR target: that none of its methods meets), on a spec a baselines spec sits beside, or whose task one runs at
-  a larger budget ({", ".join(f"`{b}` beside `{t}`" for t, b in ALSO_BESIDE.items())}): *the learning rules are the
-  limit* when a deep-RL method solves the task by the rule above (the report's own target rule on dm_control's tasks
-  and the maze), else *the task as posed is the limit* (as far as these baselines, at their spec's hyperparameters,
-  show).
+  beyond-XOR target: that none of its methods meets), on a spec a baselines spec sits beside, or whose task one
+  runs at the same or a larger budget ({", ".join(f"`{b}` beside `{t}`" for t, b in ALSO_BESIDE.items())}):
+  *the learning rules are the limit* when a deep-RL method solves the task by the rule above (the report's own
+  target rule on dm_control's tasks and the maze), else *the task as posed is the limit* (as far as these
+  baselines, at their spec's hyperparameters, show).
 - *Is the wrapper the bottleneck?* (dm_control's tasks): PPO with the spec's hyperparameters, `repeat` and run seeds
   on dm_control's own task — its float observation flattened, its continuous force from a Gaussian policy
   (`benchmarks/wrapper_cost.py`) — against the spec's PPO through the bins and bits, run r against run r: *the
@@ -233,7 +236,8 @@ def target_claims(out, specs) -> list[dict]:
         deep = {method: m for method, m in ours["methods"].items() if plugins.family(m["learner"]) == DEEP}
         solvers = [method for method, m in deep.items() if solved(spec, m)]
         said = ", ".join(f"{method} {_fmt(key, m)}" for method, m in deep.items())
-        budget = "a larger budget" if target in ALSO_BESIDE else "the same budget"
+        larger = target in ALSO_BESIDE and spec.episodes > results_lib.summary_spec(pathlib.Path(out) / target).episodes
+        budget = "a larger budget" if larger else "the same budget"
         rows.append({**row, "verdict": "**the learning rules are the limit**" if solvers
                      else "**the task as posed is the limit**",
                      "evidence": f"deep RL on the same task, bins and bits, at {budget} (`{name}`, {spec.runs} runs x "
