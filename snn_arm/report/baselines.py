@@ -293,8 +293,11 @@ def section(out, specs, rows, wrapper=()) -> list[str]:
     for spec, name, beside, ours, theirs in _pairs(out, specs):
         key, _ = metric(spec)
         label = _metric_name(key)
+        cpu = ours.get("cpu_time_of_runs") if ours else None  # what rerunning it costs, for whoever enters
+        cost = "" if cpu is None else f"; its runs took {cpu / 3600:.1f} CPU-hours" if cpu >= 3600 else \
+            f"; its runs took {cpu / 60:.2g} CPU-minutes"
         lines += [f"**{spec.name}** — {spec.domain}/{spec.task}, {spec.runs} runs x {spec.episodes} episodes, beside "
-                  f"`{name}`", "", f"| method | family | spec | {label}, last 5 % [95 % CI] | solved |",
+                  f"`{name}`{cost}", "", f"| method | family | spec | {label}, last 5 % [95 % CI] | solved |",
                   "|---|---|---|---|---|"]
         for s, summary in ((spec, ours), (beside, theirs)):
             for method, m in (summary or {"methods": {}})["methods"].items():
