@@ -288,23 +288,26 @@ RUNS = (("fig5_2_constant.toml", "VF global", 2000, 10), ("fig5_2_constant.toml"
         ("beyond_cartpole.toml", "REINFORCE, Monte Carlo returns", 2, 1))
 # The deep-RL baselines, plug-ins of the optional extra .[baselines]: measured when it is installed.
 DEEP_RUNS = (("baselines_reach_constant.toml", "PPO", 300, 1), ("baselines_reach_constant.toml", "A2C", 300, 1))
-# workers 2 against workers 1: WORKERS_RUNS runs of each of these, long enough that starting the two worker
-# processes (each imports snn-arm) does not swamp them, and two lockstep shares (runner.LOCKSTEP_MIN_RUNS each).
-WORKERS = (("fig5_2_constant.toml", "VF global", 2000),)
-WORKERS_RUNS = 8
+# workers 2 against workers 1: one method of a spec at the spec's own runs and episodes (None: the spec's;
+# --quick: a tenth of them), as `snn-arm run` of the spec plays it. Starting the pool (a fork server, two
+# workers) costs a few CPU-seconds whatever the spec, so on runs of seconds it swamps the scaling and on a
+# spec's own runs it does not.
+WORKERS = (("fig5_2_constant.toml", "VF global", None, None),)
 WORKERS_REPEATS = 2  # each worker count's wall time is the best of this many, taken in turns
 RUN_REPEATS = 3  # a whole run is timed the best of this many (after one run that counts its physics steps)
 
 
-def bench_spec(tasks, file: str, method: str, episodes: int, runs: int = 1) -> Spec:
-    """``runs`` runs of ``episodes`` episodes of one method of the spec ``tasks/file``, evaluated as
-    often as the spec's own runs are (its ``eval_every`` and ``eval_episodes``)."""
+def bench_spec(tasks, file: str, method: str, episodes: int | None, runs: int | None = 1, scale: float = 1.0) -> Spec:
+    """``runs`` runs of ``episodes`` episodes (None: the spec's own; episodes times ``scale``) of one method
+    of the spec ``tasks/file``, evaluated as often as the spec's own runs are (its ``eval_every`` and
+    ``eval_episodes``)."""
     stored = spec_lib.load_spec(pathlib.Path(tasks) / file).to_dict()
     methods = [m for m in stored["methods"] if m["name"] == method]
     if not methods:
         raise ValueError(f"{pathlib.Path(tasks) / file} has no method {method!r}; its methods: "
                          + ", ".join(m["name"] for m in stored["methods"]))
-    return Spec.from_dict({**stored, "runs": runs, "episodes": episodes, "methods": methods})
+    episodes = max(1, round((episodes or stored["episodes"]) * scale))
+    return Spec.from_dict({**stored, "runs": runs or stored["runs"], "episodes": episodes, "methods": methods})
 
 
 @contextlib.contextmanager
@@ -513,10 +516,9 @@ def run(args) -> int:
     scale = 0.1 if args.quick else 1.0
     decisions = max(1, round(args.decisions * scale))
     # The whole runs' specs first: a spec file missing or wrong is one line before any measurement.
-    run_specs = [bench_spec(args.tasks, file, method, max(1, round(episodes * scale)), runs=runs)
-                 for file, method, episodes, runs in RUNS + (DEEP_RUNS if _deep_rl_installed() else ())]
-    workers_specs = [bench_spec(args.tasks, file, method, max(1, round(episodes * scale)), runs=WORKERS_RUNS)
-                     for file, method, episodes in WORKERS]
+    run_specs, workers_specs = ([bench_spec(args.tasks, file, method, episodes, runs, scale)
+                                 for file, method, episodes, runs in rows]
+                                for rows in (RUNS + (DEEP_RUNS if _deep_rl_installed() else ()), WORKERS))
     # What --out keeps: every row printed below, and the load on the machine (a shared one skews the timings).
     record = {"cores": batch.available_cores(), "loadavg_before": os.getloadavg(), "quick": args.quick, "physics": [],
               "vector": [], "learners": [], "ratios": {}, "runs": [], "workers": [], "profile": []}
@@ -547,35 +549,41 @@ def run(args) -> int:
     print(f"  {'task':24s} {'learner':19s} {'env.step us':>12s} {'learner us':>11s} {'learner/env':>12s}")
     navigate = {"alpha": 0.001, "beta": 50.0}
     delayed = {"gamma": 0.98, "lambda": 0.9}
-    costs = {}
-    for domain, task, learner, params in (("reach", "constant", "vf_global", {}),
-                                          ("reach", "constant", "reinforce", {}),
-                                          ("reach", "constant", "cma_es", {}),
-                                          ("reach", "complex_xor", "vf_global", {"alpha": 0.002}),
-                                          ("reach", "complex_xor", "vf_global", {"alpha": 0.005, "hidden": 8}),
-                                          ("navigate", "default", "vf_global", navigate),
-                                          ("navigate", "default_sparse", "vf_global", navigate),
-                                          ("navigate", "default_sparse", "vf_global", {**navigate, **delayed}),
-                                          ("navigate", "default_sparse", "vf_local", {**navigate, **delayed}),
-                                          ("navigate", "default_sparse", "actor_critic", {}),
-                                          ("navigate", "default_sparse", "reinforce_mc", {}),
-                                          ("cartpole", "balance", "vf_global", {}),
-                                          ("cartpole", "balance", "vf_global", delayed),
-                                          ("cartpole", "balance", "actor_critic", {})):
-        r = learner_cost(domain, task, learner, params, decisions=decisions)
+    one_step = {"default_sparse": ("vf_global", navigate), "balance": ("vf_global", {})}
+    two_layer = ("vf_global", {"alpha": 0.002})
+    # (domain, task, learner, params, the ratio a row is timed for: its key and the learner timed in turns
+    # with it, since the same loop's CPU time drifts between calls minutes apart on a shared machine)
+    rows = (("reach", "constant", "vf_global", {}, None),
+            ("reach", "constant", "reinforce", {}, None),
+            ("reach", "constant", "cma_es", {}, None),
+            ("reach", "complex_xor", *two_layer, None),
+            ("reach", "complex_xor", "vf_global", {"alpha": 0.005, "hidden": 8},
+             ("hidden_8_over_two_layer_complex_xor", two_layer)),
+            ("navigate", "default", "vf_global", navigate, None),
+            ("navigate", "default_sparse", "vf_global", navigate, None),
+            ("navigate", "default_sparse", "vf_global", {**navigate, **delayed},
+             ("traces_over_one_step_default_sparse", one_step["default_sparse"])),
+            ("navigate", "default_sparse", "vf_local", {**navigate, **delayed}, None),
+            ("navigate", "default_sparse", "actor_critic", {}, None),
+            ("navigate", "default_sparse", "reinforce_mc", {}, None),
+            ("cartpole", "balance", "vf_global", {}, None),
+            ("cartpole", "balance", "vf_global", delayed, ("traces_over_one_step_balance", one_step["balance"])),
+            ("cartpole", "balance", "actor_critic", {}, None))
+    for domain, task, learner, params, ratio in rows:
+        r = learner_cost(domain, task, learner, params, decisions=decisions, base=ratio and ratio[1])
         label = learner + (" traces" if params.get("gamma", 0) > 0 else "") + \
             (f" hidden {params['hidden']}" if params.get("hidden") else "")
-        costs[(task, label)] = r["learner_us_per_decision"]
         record["learners"].append({**r, "label": label})
         print(f"  {r['task']:24s} {label:19s} {r['env_us_per_decision']:12.1f} "
               f"{r['learner_us_per_decision']:11.1f} {r['learner_over_env']:12.0%}")
+        if ratio:
+            record["ratios"][ratio[0]] = r["learner_us_per_decision"] / r["base_us_per_decision"]
+    ratios = record["ratios"]
     for task in ("default_sparse", "balance"):
-        ratio = costs[(task, "vf_global traces")] / costs[(task, "vf_global")]
-        print(f"  {task}: a VF global decision with traces costs {ratio:.2f}x one with gamma = 0")
-        record["ratios"][f"traces_over_one_step_{task}"] = ratio
-    ratio = costs[("complex_xor", "vf_global hidden 8")] / costs[("complex_xor", "vf_global")]
-    record["ratios"]["hidden_8_over_two_layer_complex_xor"] = ratio
-    print(f"  a hidden-layer decision (8 hidden populations) costs {ratio:.2f} two-layer decisions (complex_xor)")
+        print(f"  {task}: a VF global decision with traces costs {ratios[f'traces_over_one_step_{task}']:.2f}x "
+              f"one with gamma = 0 (timed in turns)")
+    print(f"  a hidden-layer decision (8 hidden populations) costs {ratios['hidden_8_over_two_layer_complex_xor']:.2f} "
+          f"two-layer decisions (complex_xor; timed in turns)")
     _whole_runs(run_specs, workers_specs, record)
     from snn_arm import render
 
@@ -611,12 +619,11 @@ def _whole_runs(run_specs, workers_specs, record) -> None:
         print(f"  {r['task']:24s} {r['method']:31s} {r['runs']:4d} {r['episodes']:8d} {r['decisions']:9d} "
               f"{r['raw_physics_steps_per_s']:12,.0f} {r['run_physics_steps_per_s']:12,.0f} {r['run_over_raw']:8.2f} "
               f"{r['run_over_raw_cpu']:5.2f} {'-' if target is None else f'>= {RUN_OVER_RAW[target]}':>7s}")
-    print(f"Workers 2 against workers 1 on the same spec ({WORKERS_RUNS} runs; wall time; target >= "
-          f"{WORKERS_SPEEDUP}x):")
+    print(f"Workers 2 against workers 1 on the same spec (wall time; target >= {WORKERS_SPEEDUP}x):")
     for spec in workers_specs:
         r = workers_speedup(spec, repeats=WORKERS_REPEATS)
         record["workers"].append(r)
-        print(f"  {r['task']:24s} {r['method']:31s} {r['episodes']:5d} episodes: workers 1 "
+        print(f"  {r['task']:24s} {r['method']:31s} {r['runs']:3d} runs x {r['episodes']:5d} episodes: workers 1 "
               f"{r['workers_1_seconds']:.1f} s (CPU {r['workers_1_cpu_seconds']:.1f} s), workers 2 "
               f"{r['workers_2_seconds']:.1f} s (CPU {r['workers_2_cpu_seconds']:.1f} s), {r['speedup']:.2f}x")
     print("Where a whole run's time goes (one worker, under cProfile, whose own cost inflates the Python parts):")

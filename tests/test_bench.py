@@ -20,7 +20,7 @@ def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
     # Rendering at a tiny size too: 200 frames and 3 episodes at 480 x 480 were most of the test's time.
     render_rate = bench.render_rate
     monkeypatch.setattr(bench, "render_rate", lambda: render_rate(size=(64, 64), frames=20, episodes=1))
-    for name, value in (("RUNS", TINY_RUNS), ("DEEP_RUNS", ()), ("WORKERS", [TINY_RUNS[0][:3]]), ("WORKERS_RUNS", 2),
+    for name, value in (("RUNS", TINY_RUNS), ("DEEP_RUNS", ()), ("WORKERS", [(*TINY_RUNS[0][:3], 2)]),
                         ("RUN_REPEATS", 1), ("WORKERS_REPEATS", 1), ("PROFILED", (0,))):
         monkeypatch.setattr(bench, name, value)
     assert cli.main(["bench", "--decisions", "40", "--out", str(tmp_path / "bench.json")]) == 0
@@ -39,6 +39,14 @@ def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
         ["reach/constant", "navigate/default"]
     assert {"traces_over_one_step_default_sparse", "hidden_8_over_two_layer_complex_xor"} <= set(record["ratios"])
     assert len(record["learners"]) >= 10 and len(record["loadavg_before"]) == 3
+    # each ratio of two learners is of the two timed in turns in one call (the same loop's CPU time drifts
+    # between calls), the row's own and its base's
+    rows = {(r["task"], r["label"]): r for r in record["learners"]}
+    for key, row in (("hidden_8_over_two_layer_complex_xor", ("reach/complex_xor", "vf_global hidden 8")),
+                     ("traces_over_one_step_default_sparse", ("navigate/default_sparse", "vf_global traces")),
+                     ("traces_over_one_step_balance", ("cartpole/balance", "vf_global traces"))):
+        r = rows[row]
+        assert record["ratios"][key] == r["learner_us_per_decision"] / r["base_us_per_decision"]
     # the whole runs: one row each, their physics steps counted from the runs' own envs
     runs = {(r["task"], r["method"]): r for r in record["runs"]}
     assert list(runs) == [("reach/constant", "VF global"), ("reach/constant", "CMA-ES"),
@@ -113,6 +121,12 @@ def test_a_bench_spec_is_one_method_of_a_committed_spec_evaluated_as_often_as_it
                                                                                       0.05)]
     with pytest.raises(ValueError, match="has no method 'Nope'; its methods: CMA-ES, REINFORCE, VF local, VF global"):
         bench.bench_spec("tasks", "fig5_2_constant.toml", "Nope", 7)
+    # None: the spec's own runs and episodes (tasks/fig5_2_constant.toml: runs = 10, episodes = 25000), the
+    # episodes scaled as --quick scales them
+    own = bench.bench_spec("tasks", "fig5_2_constant.toml", "VF global", None, None)
+    quick = bench.bench_spec("tasks", "fig5_2_constant.toml", "VF global", None, None, scale=0.1)
+    assert (own.runs, own.episodes, quick.runs, quick.episodes) == (10, 25000, 10, 2500)
+    assert bench.bench_spec("tasks", "fig5_2_constant.toml", "VF global", 20, 4, scale=0.1).episodes == 2
 
 
 def test_bench_names_a_missing_spec_before_measuring_anything(tmp_path, capsys):
