@@ -289,9 +289,9 @@ RUNS = (("fig5_2_constant.toml", "VF global", 2000, 10), ("fig5_2_constant.toml"
 # The deep-RL baselines, plug-ins of the optional extra .[baselines]: measured when it is installed.
 DEEP_RUNS = (("baselines_reach_constant.toml", "PPO", 300, 1), ("baselines_reach_constant.toml", "A2C", 300, 1))
 # workers 2 against workers 1: one method of a spec at the spec's own runs and episodes (None: the spec's;
-# --quick: a tenth of them), as `snn-arm run` of the spec plays it. Starting the pool (a fork server, two
-# workers) costs a few CPU-seconds whatever the spec, so on runs of seconds it swamps the scaling and on a
-# spec's own runs it does not.
+# --quick: a tenth of its episodes, too few to show the scaling), as `snn-arm run` of the spec plays it.
+# Starting the pool (a fork server, two workers) costs a few CPU-seconds whatever the spec, so on runs of
+# seconds it swamps the scaling and on a spec's own runs it does not.
 WORKERS = (("fig5_2_constant.toml", "VF global", None, None),)
 WORKERS_REPEATS = 2  # each worker count's wall time is the best of this many, taken in turns
 RUN_REPEATS = 3  # a whole run is timed the best of this many (after one run that counts its physics steps)
@@ -306,8 +306,9 @@ def bench_spec(tasks, file: str, method: str, episodes: int | None, runs: int | 
     if not methods:
         raise ValueError(f"{pathlib.Path(tasks) / file} has no method {method!r}; its methods: "
                          + ", ".join(m["name"] for m in stored["methods"]))
-    episodes = max(1, round((episodes or stored["episodes"]) * scale))
-    return Spec.from_dict({**stored, "runs": runs or stored["runs"], "episodes": episodes, "methods": methods})
+    episodes = max(1, round((stored["episodes"] if episodes is None else episodes) * scale))
+    runs = stored["runs"] if runs is None else runs
+    return Spec.from_dict({**stored, "runs": runs, "episodes": episodes, "methods": methods})
 
 
 @contextlib.contextmanager
@@ -560,15 +561,16 @@ def run(args) -> int:
             ("reach", "complex_xor", "vf_global", {"alpha": 0.005, "hidden": 8},
              ("hidden_8_over_two_layer_complex_xor", two_layer)),
             ("navigate", "default", "vf_global", navigate, None),
-            ("navigate", "default_sparse", "vf_global", navigate, None),
+            ("navigate", "default_sparse", *one_step["default_sparse"], None),
             ("navigate", "default_sparse", "vf_global", {**navigate, **delayed},
              ("traces_over_one_step_default_sparse", one_step["default_sparse"])),
             ("navigate", "default_sparse", "vf_local", {**navigate, **delayed}, None),
             ("navigate", "default_sparse", "actor_critic", {}, None),
             ("navigate", "default_sparse", "reinforce_mc", {}, None),
-            ("cartpole", "balance", "vf_global", {}, None),
+            ("cartpole", "balance", *one_step["balance"], None),
             ("cartpole", "balance", "vf_global", delayed, ("traces_over_one_step_balance", one_step["balance"])),
             ("cartpole", "balance", "actor_critic", {}, None))
+    timed = {}
     for domain, task, learner, params, ratio in rows:
         r = learner_cost(domain, task, learner, params, decisions=decisions, base=ratio and ratio[1])
         label = learner + (" traces" if params.get("gamma", 0) > 0 else "") + \
@@ -578,12 +580,15 @@ def run(args) -> int:
               f"{r['learner_us_per_decision']:11.1f} {r['learner_over_env']:12.0%}")
         if ratio:
             record["ratios"][ratio[0]] = r["learner_us_per_decision"] / r["base_us_per_decision"]
+            timed[ratio[0]] = f"{r['learner_us_per_decision']:.1f} us against {r['base_us_per_decision']:.1f} us"
     ratios = record["ratios"]
     for task in ("default_sparse", "balance"):
-        print(f"  {task}: a VF global decision with traces costs {ratios[f'traces_over_one_step_{task}']:.2f}x "
-              f"one with gamma = 0 (timed in turns)")
-    print(f"  a hidden-layer decision (8 hidden populations) costs {ratios['hidden_8_over_two_layer_complex_xor']:.2f} "
-          f"two-layer decisions (complex_xor; timed in turns)")
+        key = f"traces_over_one_step_{task}"
+        print(f"  {task}: a VF global decision with traces costs {ratios[key]:.2f}x one with gamma = 0 "
+              f"({timed[key]}, timed in turns)")
+    key = "hidden_8_over_two_layer_complex_xor"
+    print(f"  a hidden-layer decision (8 hidden populations) costs {ratios[key]:.2f} two-layer decisions "
+          f"(complex_xor; {timed[key]}, timed in turns)")
     _whole_runs(run_specs, workers_specs, record)
     from snn_arm import render
 

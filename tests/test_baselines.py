@@ -51,8 +51,8 @@ def test_every_baselines_spec_poses_the_task_of_the_spec_it_sits_beside():
         ours = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True)
         theirs = spec_lib.load_spec(ROOT / "tasks" / f"{target}.toml", stored=True)
         assert (ours.domain, ours.task, ours.task_kwargs) == (theirs.domain, theirs.task, theirs.task_kwargs), name
-        assert ours.episodes > theirs.episodes or {k: getattr(ours, k) for k in same} == \
-            {k: getattr(theirs, k) for k in same}, name
+        assert ours.episodes > theirs.episodes or {k: getattr(ours, k) for k in (*same, "runs")} == \
+            {k: getattr(theirs, k) for k in (*same, "runs")}, name
 
 
 def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_path):
@@ -74,7 +74,7 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
 
     report = [claim("beyond_cartpole", "**missed**"), claim("beyond_pendulum", "**missed**"),
               claim("beyond_cartpole_swingup", "**missed**"), claim("beyond_navigate_sparse", "**met**"),
-              claim("beyond_maze_arm", "**not reached**")]
+              claim("beyond_maze_arm", "**not reached**"), claim("beyond_navigate_generated_novelty", "**missed**")]
     hidden, exploration = beyond_xor.HIDDEN, beyond_xor.EXPLORATION
     beyond = [method_row(hidden, "beyond_parity_hidden", "two layers", "-"),  # the comparison: no verdict
               method_row(hidden, "beyond_parity_hidden", "hidden 16", "**not met** by 20 points"),
@@ -90,7 +90,8 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
     results = {"baselines_cartpole_balance": {"PPO": [950.0, 920.0, 910.0], "A2C": [100.0, 200.0, 300.0]},
                "baselines_pendulum_swingup": {"PPO": [10.0, 20.0, 30.0], "A2C": [5.0, 5.0, 5.0]},
                "baselines_reach_complex_parity": {"PPO": [0.0, 0.0, 0.1], "A2C": [0.0, 0.0, 0.0]},
-               "baselines_reach_constant": {"PPO": [0.95, 0.95, 0.95], "A2C": [0.0, 0.5, 0.0]}}
+               "baselines_reach_constant": {"PPO": [0.95, 0.95, 0.95], "A2C": [0.0, 0.5, 0.0]},
+               "baselines_navigate_generated": {"PPO": [1.0, 0.0, 0.95], "A2C": [0.0, 0.0, 0.0]}}
     specs = []
     for name, methods in results.items():
         spec = spec_lib.load_spec(ROOT / "tasks" / f"{name}.toml", stored=True, runs=3)
@@ -101,7 +102,7 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
         (tmp_path / name / "results.json").write_text(json.dumps({"spec": spec.to_dict(), "methods": {
             method: {"learner": method.lower(), key: r, "last5_final_distance_per_run": [1.0, 2.0, 3.0]}
             for method, r in methods.items()}}))
-    for target in ("beyond_constant_exploration", "beyond_constant_exploration_complex"):  # their budgets
+    for target in ("beyond_constant_exploration", "beyond_navigate_generated_novelty"):  # their budgets
         (tmp_path / target).mkdir()
         (tmp_path / target / "spec.json").write_text(json.dumps(
             spec_lib.load_spec(ROOT / "tasks" / f"{target}.toml", stored=True).to_dict()))
@@ -109,7 +110,13 @@ def test_the_report_s_missed_targets_are_judged_by_deep_rl_on_the_same_task(tmp_
     rows = {r["spec"]: r for r in made}
     assert len(rows) == len(made)  # one row a target
     assert set(rows) == {"baselines_cartpole_balance", "baselines_pendulum_swingup", "baselines_cartpole_swingup",
-                         "baselines_reach_complex_parity", "baselines_reach_constant"}
+                         "baselines_reach_complex_parity", "baselines_reach_constant", "baselines_navigate_generated"}
+    # the novelty variant on the generated maps: the generated maps' baselines at its own budget (1000
+    # episodes both); 2 of 3 PPO runs reliable is short of 90 % of the runs: not solved
+    generated = rows["baselines_navigate_generated"]
+    assert generated["claim"].startswith("beyond_navigate_generated_novelty: Target (missed by the report's")
+    assert "at the same budget" in generated["evidence"]
+    assert generated["verdict"] == "**the task as posed is the limit**"
     assert rows["baselines_reach_complex_parity"]["verdict"] == "**the task as posed is the limit**"
     assert rows["baselines_reach_complex_parity"]["claim"].startswith(
         f"{hidden}: `beyond_parity_hidden` (not met by its method, hidden 16: runs with sampled hits")

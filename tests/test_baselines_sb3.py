@@ -153,8 +153,14 @@ def test_the_baselines_page_compares_families_run_by_run(tmp_path):
     assert "baselines_reach_binary" in page.split("not run yet: ")[1].split("\n")[0]
     assert "![versus_snn](baselines_reach_constant/figures/versus_snn.png)" in page
     assert all(f"{r['verdict']}: {r['evidence']}" in page for r in rows)
-    cpu = json.loads((tmp_path / ours.name / "results.json").read_text())["cpu_time_of_runs"]  # what a rerun costs
-    assert f"beside `fig5_2_constant`; its runs took {cpu / 60:.2g} CPU-minutes\n" in page
+    seconds = json.loads((tmp_path / ours.name / "results.json").read_text())["cpu_time_of_runs"]  # a rerun's cost
+    assert f"beside `fig5_2_constant`; its runs took {seconds / 60:.2g} core-minutes\n" in page
+    # the unit by hand, and an older summary without the field: no cost said
+    assert (baselines._run_time(1187.0), baselines._run_time(25985.0)) == ("20 core-minutes", "7.2 core-hours")
+    summary = tmp_path / ours.name / "results.json"
+    kept = {k: v for k, v in json.loads(summary.read_text()).items() if k != "cpu_time_of_runs"}
+    summary.write_text(json.dumps(kept))
+    assert "its runs took" not in baselines.write(tmp_path, ROOT / "tasks").read_text()
 
     def last5(spec, m):  # per run: mean final distance over the last 5 % of episodes, from the run files
         n = results.last5_episodes(spec)

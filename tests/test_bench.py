@@ -20,6 +20,12 @@ def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
     # Rendering at a tiny size too: 200 frames and 3 episodes at 480 x 480 were most of the test's time.
     render_rate = bench.render_rate
     monkeypatch.setattr(bench, "render_rate", lambda: render_rate(size=(64, 64), frames=20, episodes=1))
+    timed, learner_cost = [], bench.learner_cost  # which learner each ratio's row is timed against
+
+    def recording(domain, task, learner, params, **kwargs):
+        timed.append((task, learner, params, kwargs.get("base")))
+        return learner_cost(domain, task, learner, params, **kwargs)
+    monkeypatch.setattr(bench, "learner_cost", recording)
     for name, value in (("RUNS", TINY_RUNS), ("DEEP_RUNS", ()), ("WORKERS", [(*TINY_RUNS[0][:3], 2)]),
                         ("RUN_REPEATS", 1), ("WORKERS_REPEATS", 1), ("PROFILED", (0,))):
         monkeypatch.setattr(bench, name, value)
@@ -47,6 +53,11 @@ def test_bench_prints_every_measurement(capsys, tmp_path, monkeypatch):
                      ("traces_over_one_step_balance", ("cartpole/balance", "vf_global traces"))):
         r = rows[row]
         assert record["ratios"][key] == r["learner_us_per_decision"] / r["base_us_per_decision"]
+    navigate, delayed = {"alpha": 0.001, "beta": 50.0}, {"gamma": 0.98, "lambda": 0.9}  # the bench's settings
+    assert [t for t in timed if t[3] is not None] == [
+        ("complex_xor", "vf_global", {"alpha": 0.005, "hidden": 8}, ("vf_global", {"alpha": 0.002})),
+        ("default_sparse", "vf_global", {**navigate, **delayed}, ("vf_global", navigate)),
+        ("balance", "vf_global", delayed, ("vf_global", {}))]
     # the whole runs: one row each, their physics steps counted from the runs' own envs
     runs = {(r["task"], r["method"]): r for r in record["runs"]}
     assert list(runs) == [("reach/constant", "VF global"), ("reach/constant", "CMA-ES"),

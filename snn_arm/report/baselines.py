@@ -82,6 +82,8 @@ RULES = f"""\
   (`benchmarks/wrapper_cost.py`) — against the spec's PPO through the bins and bits, run r against run r: *the
   wrapper costs* when the 95 % interval of continuous minus bins is above 0, *helps* when below, else no cost the
   runs resolve.
+- *Cost* (each baselines spec's header): its runs' time, each run's own summed (its summary's
+  `cpu_time_of_runs`), in core-hours: what rerunning the spec takes on one core.
 """
 
 
@@ -211,11 +213,29 @@ def _missed_targets(verdicts) -> list[tuple[str, str, str]]:
     return missed
 
 
+def _budget(out, target, episodes) -> str:
+    """A baselines spec's episode budget beside a target's spec: the same for the specs it sits beside (the
+    tests check it), else compared with the episodes the target's folder was run with."""
+    if target not in ALSO_BESIDE:
+        return "the same budget"
+    folder = pathlib.Path(out) / target
+    if not ((folder / "results.json").exists() or (folder / "spec.json").exists()):
+        return "the same or a larger budget"  # the task's declared budgets (test_baselines checks them)
+    theirs = results_lib.summary_spec(folder).episodes
+    return "the same budget" if episodes == theirs else "a larger budget" if episodes > theirs else "a smaller budget"
+
+
+def _run_time(seconds: float) -> str:
+    """A baselines spec's runs' time, each run's summed (what rerunning it takes on one core)."""
+    return f"{seconds / 3600:.1f} core-hours" if seconds >= 3600 else f"{seconds / 60:.2g} core-minutes"
+
+
 def target_claims(out, specs) -> list[dict]:
     """The report's targets the SNN rules miss (its ``verdicts.json``), each whose spec a baselines spec
-    sits beside (``specs``: the baselines specs with a summary in ``out``, as ``write`` read them): does
-    deep RL, through the same bins and bits at the same budget, solve the task? If it does, the learning
-    rules are the limit; if not, the task as posed is, as far as these baselines show."""
+    sits beside or whose task one poses at the same or a larger budget (``specs``: the baselines specs with
+    a summary in ``out``, as ``write`` read them): does deep RL, through the same bins and bits, solve the
+    task? If it does, the learning rules are the limit; if not, the task as posed is, as far as these
+    baselines show."""
     path = pathlib.Path(out) / "verdicts.json"
     if not path.exists():
         return []
@@ -236,8 +256,7 @@ def target_claims(out, specs) -> list[dict]:
         deep = {method: m for method, m in ours["methods"].items() if plugins.family(m["learner"]) == DEEP}
         solvers = [method for method, m in deep.items() if solved(spec, m)]
         said = ", ".join(f"{method} {_fmt(key, m)}" for method, m in deep.items())
-        larger = target in ALSO_BESIDE and spec.episodes > results_lib.summary_spec(pathlib.Path(out) / target).episodes
-        budget = "a larger budget" if larger else "the same budget"
+        budget = _budget(out, target, spec.episodes)
         rows.append({**row, "verdict": "**the learning rules are the limit**" if solvers
                      else "**the task as posed is the limit**",
                      "evidence": f"deep RL on the same task, bins and bits, at {budget} (`{name}`, {spec.runs} runs x "
@@ -293,9 +312,8 @@ def section(out, specs, rows, wrapper=()) -> list[str]:
     for spec, name, beside, ours, theirs in _pairs(out, specs):
         key, _ = metric(spec)
         label = _metric_name(key)
-        cpu = ours.get("cpu_time_of_runs") if ours else None  # what rerunning it costs, for whoever enters
-        cost = "" if cpu is None else f"; its runs took {cpu / 3600:.1f} CPU-hours" if cpu >= 3600 else \
-            f"; its runs took {cpu / 60:.2g} CPU-minutes"
+        seconds = ours.get("cpu_time_of_runs") if ours else None  # what rerunning it costs, for whoever enters
+        cost = "" if seconds is None else f"; its runs took {_run_time(seconds)}"
         lines += [f"**{spec.name}** — {spec.domain}/{spec.task}, {spec.runs} runs x {spec.episodes} episodes, beside "
                   f"`{name}`{cost}", "", f"| method | family | spec | {label}, last 5 % [95 % CI] | solved |",
                   "|---|---|---|---|---|"]
