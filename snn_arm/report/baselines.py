@@ -218,10 +218,10 @@ def _budget(out, target, episodes) -> str:
     tests check it), else compared with the episodes the target's folder was run with."""
     if target not in ALSO_BESIDE:
         return "the same budget"
-    folder = pathlib.Path(out) / target
-    if not ((folder / "results.json").exists() or (folder / "spec.json").exists()):
-        return "the same or a larger budget"  # the task's declared budgets (test_baselines checks them)
-    theirs = results_lib.summary_spec(folder).episodes
+    try:
+        theirs = results_lib.summary_spec(pathlib.Path(out) / target).episodes
+    except FileNotFoundError:  # no folder of the target's: its declared budgets (test_baselines checks them)
+        return "the same or a larger budget"
     return "the same budget" if episodes == theirs else "a larger budget" if episodes > theirs else "a smaller budget"
 
 
