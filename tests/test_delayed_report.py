@@ -52,6 +52,17 @@ def test_navigate_verdict_follows_the_runs(monkeypatch, reliable, runs, verdict,
     assert f"| VF global (gamma 0) | alpha 0.001, beta 50 | {runs}/{runs} |" in text
 
 
+@pytest.mark.parametrize("runs, verdict, probe", [(30, "**reached**", False), (29, "**not reached**", True)])
+def test_the_maze_goal_is_reached_only_over_enough_runs(monkeypatch, runs, verdict, probe):
+    """Every run hits in 60 % of its last 5 % (>= the goal's 50 %): reached on 30 runs; on 29 a probe."""
+    spec = _spec(task="maze", runs=runs)
+    _fake_runs(monkeypatch, {"VF global (gamma 0)": [0.6] * runs, "VF global, traces": [0.0] * runs})
+    (row,) = delayed.claims("unused", [spec])
+    assert row["claim"].endswith(": Goal (maze, >= 50% hits)") and row["verdict"] == verdict
+    assert row["evidence"].startswith("best method VF global (gamma 0) hits in 60% [60%, 60%]")
+    assert ("only 29 runs, < 30: a probe" in row["evidence"]) == probe
+
+
 @pytest.mark.parametrize("returns, verdict", [([950.0, 930.0], "**met**"), ([850.0, 850.0], "**missed**")])
 def test_control_verdict_follows_the_returns(monkeypatch, returns, verdict):
     spec = spec_lib.parse_spec({"domain": "cartpole", "task": "balance", "runs": 2, "episodes": 20, "methods": [

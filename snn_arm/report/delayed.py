@@ -38,7 +38,8 @@ RULES = f"""\
   target in at least {NAVIGATE_HITS:.0%} of its last 5 % of episodes; the target is met when at least
   {NAVIGATE_RUNS:.0%} of the best new learner's runs are reliable, with at least {NAVIGATE_MIN_RUNS} runs of at most
   {NAVIGATE_MAX_EPISODES} episodes.
-- *Maze*: the goal is a mean sampled hit rate of at least {MAZE_HITS:.0%} over the last 5 % of episodes.
+- *Maze*: the goal is a mean sampled hit rate of at least {MAZE_HITS:.0%} over the last 5 % of episodes, over at
+  least {NAVIGATE_MIN_RUNS} runs (a spec of fewer is a probe: its numbers are shown, and it reaches nothing).
 - *dm_control*: the target is a mean return over the last 5 % of episodes (mean over runs) of at least
   """ + ", ".join(f"{v:.0f} on {d}/{t}" for (d, t), v in RETURN_TARGETS.items()) + """.
 - Cost: wall time of a run divided by its decisions (environment and learner together), per method.
@@ -235,11 +236,13 @@ def _navigate_claim(out, spec, specs) -> dict:
             evidence += f"; {beside}" if beside else ""
         return {"claim": "Target (sparse navigation)", "verdict": verdict, "evidence": evidence}
     best = max(rows, key=lambda row: row[3][0])  # the goal asks what any method reaches
-    reached = best[3][0] >= MAZE_HITS
+    n = best[2]
+    reached = best[3][0] >= MAZE_HITS and n >= NAVIGATE_MIN_RUNS
+    few = f" (only {n} runs, < {NAVIGATE_MIN_RUNS}: a probe, not a result)" if n < NAVIGATE_MIN_RUNS else ""
     return {"claim": f"Goal (maze, >= {MAZE_HITS:.0%} hits)",
             "verdict": "**reached**" if reached else "**not reached**",
             "evidence": f"best method {best[0].name} hits in {stats.fmt_ci(*best[3], percent=True)} of its last 5 % "
-                        "of episodes"}
+                        f"of episodes{few}"}
 
 
 def _control_claim(out, spec) -> dict | None:
