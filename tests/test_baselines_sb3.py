@@ -192,3 +192,24 @@ def test_every_baselines_spec_has_a_sweep_holding_its_own_settings():
         for m in s.base.methods:
             for (path, values), (_, own) in zip(s.fields[m.name], sweep.spec_setting(s, m)):
                 assert own in values, (name, m.name, path)
+
+
+def test_a_reproduction_with_the_baselines_judges_the_report_it_has_just_written(tmp_path):
+    """reproduce(parts=delayed, baselines) on a fresh folder: BASELINES.md names the pendulum target the
+    report's methods miss with the report's own evidence (its verdicts.json of this invocation, not an
+    earlier one)."""
+    from snn_arm import report
+
+    tasks = tmp_path / "tasks"
+    tasks.mkdir()
+    for name in ("beyond_pendulum", "baselines_pendulum_swingup"):
+        text = (ROOT / "tasks" / f"{name}.toml").read_text().replace("\nepisodes = ", "\nepisodes = 2\n# was ")
+        (tasks / f"{name}.toml").write_text(text)
+    path = report.reproduce(tmp_path / "out", tasks_dir=tasks, parts=("delayed", "baselines"), runs=1, workers=1,
+                            progress_bar=False)
+    assert path.name == "REPORT.md"
+    (missed,) = [c for c in json.loads((tmp_path / "out" / "verdicts.json").read_text())["delayed"]["claims"]
+                 if c["spec"] == "beyond_pendulum"]
+    assert missed["verdict"] == "**missed**"
+    page = (tmp_path / "out" / "BASELINES.md").read_text()
+    assert f"- beyond_pendulum: {missed['target']} (missed by the report's methods: {missed['evidence']})" in page

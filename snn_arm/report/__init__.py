@@ -79,7 +79,7 @@ def reproduce(out, tasks_dir="tasks", parts=("thesis",), quick=False, runs=None,
               workers=None, resume=False, progress_bar=True) -> pathlib.Path:
     """Runs the specs of ``parts`` into ``out/<spec>``, makes the figures, writes ``out/REPORT.md``
     (with every part that has results in ``out``) when a part of it ran, and each page of ``PAGES``
-    that ran (BASELINES.md); returns the path of the last written."""
+    that ran (BASELINES.md); returns REPORT.md's path when it was written, else the page's."""
     from snn_arm import plots
 
     out = pathlib.Path(out)
@@ -98,10 +98,12 @@ def reproduce(out, tasks_dir="tasks", parts=("thesis",), quick=False, runs=None,
         for spec in specs:
             plots.make_figures(out / spec.name)
         ALL_PARTS[part].figures(out, specs)
-    written = [PAGES[part].write(out, tasks_dir) for part in parts if part in PAGES]
+    written = []
     if any(part in PARTS for part in parts):
         written.append(write_report(out, tasks_dir, reproduce_seconds=time.perf_counter() - started))
-    return written[-1]
+    # after the report: a page judges the report's missed targets from the verdicts.json just written
+    written += [PAGES[part].write(out, tasks_dir) for part in parts if part in PAGES]
+    return written[0]
 
 
 # --- the report ----------------------------------------------------------------------
