@@ -73,7 +73,6 @@ class Continuous(gymnasium.Env):
 def train(spec: spec_lib.Spec, run: int) -> dict:
     """One run of the spec's PPO on the continuous task: its per-episode returns."""
     import stable_baselines3
-    import stable_baselines3.common.logger
     import torch
 
     torch.set_num_threads(1)  # runs are parallel as processes
@@ -83,8 +82,7 @@ def train(spec: spec_lib.Spec, run: int) -> dict:
     env = Continuous(spec.domain, spec.task, spec.task_kwargs.get("repeat", 1), random=seeds["env"])
     model = stable_baselines3.PPO("MlpPolicy", env, seed=seeds["learner"] % 2**32, device="cpu", verbose=0,
                                   **deep.sb3_kwargs(params))
-    # SB3's default logger makes a /tmp/SB3-<time> folder at every learn(); nothing is logged here
-    model.set_logger(stable_baselines3.common.logger.Logger(folder=None, output_formats=[]))
+    deep.log_nowhere(model)
     began = time.process_time()
     decisions = 0
     while len(env.returns) < spec.episodes:  # whole episodes: learn in chunks until the budget is played

@@ -76,6 +76,13 @@ def _sb3():
     return stable_baselines3, torch
 
 
+def log_nowhere(model) -> None:
+    """No SB3 log: its default logger makes a /tmp/SB3-<time> folder at every ``learn`` and model."""
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+
+
 def sb3_kwargs(params: dict) -> dict:
     """The SB3 constructor's keyword arguments for a method's resolved params: ``net_arch`` is the
     hidden layers of both the policy and the value network, the rest SB3's own names."""
@@ -104,8 +111,6 @@ class OnPolicy:
 
     def __init__(self, network: net.Network, params: dict, seed):
         sb3, torch = _sb3()
-        from stable_baselines3.common.logger import Logger
-
         spaces = gymnasium.spaces
 
         self.network, self._torch = network, torch
@@ -122,7 +127,7 @@ class OnPolicy:
             self.model = getattr(sb3, self.ALGORITHM)(
                 "MlpPolicy", _Spaces(observation_space, action_space), device="cpu", seed=None, verbose=0,
                 **sb3_kwargs(params))
-        self.model.set_logger(Logger(folder=None, output_formats=[]))
+        log_nowhere(self.model)
         self.policy, self.buffer = self.model.policy, self.model.rollout_buffer
         self._pending = None           # (x, action, value, log_prob) of the step acted, not yet observed
         self._episode_start = True

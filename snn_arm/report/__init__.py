@@ -98,12 +98,11 @@ def reproduce(out, tasks_dir="tasks", parts=("thesis",), quick=False, runs=None,
         for spec in specs:
             plots.make_figures(out / spec.name)
         ALL_PARTS[part].figures(out, specs)
-    written = []
-    if any(part in PARTS for part in parts):
-        written.append(write_report(out, tasks_dir, reproduce_seconds=time.perf_counter() - started))
+    report_md = (write_report(out, tasks_dir, reproduce_seconds=time.perf_counter() - started)
+                 if any(part in PARTS for part in parts) else None)
     # after the report: a page judges the report's missed targets from the verdicts.json just written
-    written += [PAGES[part].write(out, tasks_dir) for part in parts if part in PAGES]
-    return written[0]
+    pages = [PAGES[part].write(out, tasks_dir) for part in parts if part in PAGES]
+    return report_md or pages[-1]
 
 
 # --- the report ----------------------------------------------------------------------
