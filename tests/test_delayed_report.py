@@ -39,7 +39,7 @@ def _fake_runs(monkeypatch, per_method):
 @pytest.mark.parametrize("reliable, runs, verdict, says", [
     (27, 30, "**met**", "27 of 30 runs"),
     (26, 30, "**missed**", "1 more reliable runs needed"),
-    (20, 20, "**missed**", "only 20 runs (< 30)"),
+    (20, 20, "**missed**", "only 20 runs, < 30: a probe, not a result"),
 ])
 def test_navigate_verdict_follows_the_runs(monkeypatch, reliable, runs, verdict, says):
     spec = _spec(runs=runs)

@@ -116,6 +116,10 @@ def most_reliable(rows):
     return _best(rows, key=lambda row: (row[1], row[3][0]))
 
 
+def _too_few(n) -> str:
+    return f"only {n} runs, < {NAVIGATE_MIN_RUNS}: a probe, not a result"
+
+
 def navigate_verdict(spec, rows) -> tuple[str, str]:
     best = most_reliable(rows)
     if best is None:
@@ -131,7 +135,7 @@ def navigate_verdict(spec, rows) -> tuple[str, str]:
         if rate < NAVIGATE_RUNS:
             short.append(f"{math.ceil(NAVIGATE_RUNS * n) - reliable} more reliable runs needed")
         if n < NAVIGATE_MIN_RUNS:
-            short.append(f"only {n} runs (< {NAVIGATE_MIN_RUNS})")
+            short.append(_too_few(n))
         if spec.episodes > NAVIGATE_MAX_EPISODES:
             short.append(f"{spec.episodes} episodes (> {NAVIGATE_MAX_EPISODES})")
         evidence += "; missed: " + ", ".join(short)
@@ -238,7 +242,7 @@ def _navigate_claim(out, spec, specs) -> dict:
     best = max(rows, key=lambda row: row[3][0])  # the goal asks what any method reaches
     n = best[2]
     reached = best[3][0] >= MAZE_HITS and n >= NAVIGATE_MIN_RUNS
-    few = f" (only {n} runs, < {NAVIGATE_MIN_RUNS}: a probe, not a result)" if n < NAVIGATE_MIN_RUNS else ""
+    few = f" ({_too_few(n)})" if n < NAVIGATE_MIN_RUNS else ""
     return {"claim": f"Goal (maze, >= {MAZE_HITS:.0%} hits)",
             "verdict": "**reached**" if reached else "**not reached**",
             "evidence": f"best method {best[0].name} hits in {stats.fmt_ci(*best[3], percent=True)} of its last 5 % "
