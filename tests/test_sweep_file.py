@@ -155,14 +155,16 @@ def test_the_example_sweep_of_the_docs_is_small():
 
 
 def test_the_committed_sweeps_tune_every_method_of_the_thesis_ranking():
-    """The sweeps behind the leaderboard: >= 30 runs per row, fresh confirmation seeds, and on
-    reach/constant and reach/binary every method tuned: CMA-ES's sigma0 and population, REINFORCE's
-    alpha, the VF rules' alpha and beta, each grid holding the spec's own value (or the default)."""
+    """The sweeps behind the leaderboard: >= 30 runs per row on the arm's tasks (>= 10 on dm_control's,
+    as their specs), fresh confirmation seeds, and on reach/constant and reach/binary every method
+    tuned: CMA-ES's sigma0 and population, REINFORCE's alpha, the VF rules' alpha and beta, each grid
+    holding the spec's own value (or the default)."""
     found = {}
     for path in sorted((ROOT / "tasks" / "sweeps").glob("*.toml")):
         s = sweep.load_sweep(path)
         runs = s.confirm["runs"] if s.confirm else s.base.runs
-        assert runs >= 30 and s.base.runs >= 30
+        least = 30 if s.base.domain in ("reach", "navigate") else 10
+        assert runs >= least and s.base.runs >= least, path.name
         found[s.base.name] = s
     thesis = {p.stem for p in (ROOT / "tasks").glob("fig*.toml")}
     assert thesis <= set(found)  # every thesis experiment has its sweep
