@@ -89,7 +89,23 @@ def test_optimistic_weights_start_every_synapse_at_theta0():
     assert (n.theta[n.synapses()] == 0.5).all() and not n.theta[~n.synapses()].any()
 
 
+def test_hidden_init_draws_the_state_to_hidden_synapses_from_the_learner_seed():
+    """W1 = theta0 + N(0, hidden_init) drawn by the learner's generator first; the rest is untouched."""
+    sigma, seed = 0.3, 4
+    learner = learners.make("vf_global_explore", _network(2), {"hidden": 2, "hidden_init": sigma, "theta0": 0.5},
+                            seed=seed)
+    n = learner.network
+    expected = 0.5 + np.random.default_rng(seed).normal(0.0, sigma, (n.n_state, 4))  # 7 state x 4 hidden neurons
+    assert np.array_equal(n.theta[:n.n_state, :4], expected)
+    assert (n.theta[n.n_state:, 4:] == 0.5).all() and not n.theta[~n.synapses()].any()
+    again = learners.make("vf_global_explore", _network(2), {"hidden": 2, "hidden_init": sigma, "theta0": 0.5},
+                          seed=seed)
+    assert _play(learner, 50) == _play(again, 50)
+
+
 @pytest.mark.parametrize("params, message", [
+    ({"hidden_init": 0.1}, "hidden_init is the spread .* it needs hidden > 0"),
+    ({"hidden_init": -0.1, "hidden": 2}, "hidden_init: must be >= 0"),
     ({"beta_start": 1.0}, "beta_start and beta_ramp come together"),
     ({"beta_ramp": [10, 20]}, "beta_start and beta_ramp come together"),
     ({"beta_start": 1.0, "beta_ramp": [20, 10]}, r"beta_ramp\[1\]: must be > 20"),

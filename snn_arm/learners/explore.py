@@ -14,6 +14,10 @@ off by default, so ``vf_global_explore`` with no knob set is eq. 4.8 exactly:
 - ``beta_start`` with ``beta_ramp = [first, last]`` (a schedule for beta): the softmax's beta is
   ``beta_start`` until episode ``first``, then rises linearly to ``beta`` at episode ``last``:
   explore while the values are still moving, then exploit them.
+- ``hidden_init`` (symmetry breaking, with a hidden layer): the state -> hidden synapses start
+  at Gaussian weights of this standard deviation, drawn from the learner's generator before its
+  first decision, so every hidden population starts as a different (random) feature of the state
+  instead of a fair coin that waits for the action layer to use it.
 
 See docs/hidden_layer.md (its exploration section) for the equations and what was measured.
 """
@@ -58,26 +62,35 @@ class VFGlobalExplore(VFGlobal):
                               "softmax beta before the ramp, > 0 (needs beta_ramp)"),
         "beta_ramp": P.Param(P.OPTIONAL, _ramp, "[first, last] episodes over which beta rises from beta_start "
                                                 "to beta (needs beta_start)"),
+        "hidden_init": P.Param(0.0, lambda v, f: checks.number(v, f, low=0, high=P.MAX_WEIGHT),
+                               "standard deviation of the state -> hidden synapses' Gaussian initial weights, "
+                               ">= 0 (needs hidden > 0); 0: they start at theta0"),
     }
 
     def __init__(self, network, activation, alpha, seed=None, hidden_alpha=None, kappa=1.0, theta0=0.0,
-                 beta_start=None, beta_ramp=None):
+                 beta_start=None, beta_ramp=None, hidden_init=0.0):
         if not isinstance(activation, Softmax):
             raise ValueError("vf_global_explore samples with the softmax activation (its schedule is for beta)")
         if (beta_start is None) != (beta_ramp is None):
             raise ValueError("beta_start and beta_ramp come together: give both for a beta schedule, or neither")
+        if hidden_init and not network.hidden:
+            raise ValueError("hidden_init is the spread of the state -> hidden synapses' initial weights; "
+                             "it needs hidden > 0")
         super().__init__(network, activation, alpha, seed, hidden_alpha)
         self.kappa, self.beta_start, self.beta_ramp = kappa, beta_start, beta_ramp
         if theta0:  # a fresh network starts at 0 already
             self.network.theta[self.network.synapses()] = theta0
+        if hidden_init:  # drawn only when asked: without it the sampling stream is the rule's own
+            w1 = self.network.blocks()[0]
+            w1 += self.rng.normal(0.0, hidden_init, w1.shape)
         self.episodes = 0  # finished episodes: the schedule's clock
 
     @classmethod
     def create(cls, network, params: dict, seed=None) -> "VFGlobalExplore":
         return cls(network.with_hidden(P.hidden_of(params)), activation_of(params), alpha=float(params["alpha"]),
                    seed=seed, hidden_alpha=params.get("hidden_alpha"), kappa=float(params["kappa"]),
-                   theta0=float(params["theta0"]),
-                   beta_start=params.get("beta_start"), beta_ramp=params.get("beta_ramp"))
+                   theta0=float(params["theta0"]), beta_start=params.get("beta_start"),
+                   beta_ramp=params.get("beta_ramp"), hidden_init=float(params["hidden_init"]))
 
     def state(self) -> dict:
         """A checkpoint: the weights, the sampler and the schedule's clock."""
