@@ -52,10 +52,12 @@ WRAPPER_COST = "wrapper_cost"  # benchmarks/wrapper_cost.py's folder in the repo
 # Report targets on a spec no baselines spec sits beside, whose task one poses at the same or a larger
 # budget: the exploration targets (5 000 episodes) beside the constant reach tasks' baselines (25 000 and
 # 50 000), and the novelty variant on the generated maps (the same 30 maps and episodes as the spec the
-# generated maps' baselines sit beside).
+# generated maps' baselines sit beside), and the hidden layer's symmetry breaking on parity (the same
+# task, episodes and seed as the parity spec the parity baselines sit beside).
 ALSO_BESIDE = {"beyond_constant_exploration": "baselines_reach_constant",
                "beyond_constant_exploration_complex": "baselines_reach_complex_constant",
-               "beyond_navigate_generated_novelty": "baselines_navigate_generated"}
+               "beyond_navigate_generated_novelty": "baselines_navigate_generated",
+               "beyond_parity_hidden_init": "baselines_reach_complex_parity"}
 
 RULES = f"""\
 - Each baselines spec is compared with the spec it sits beside ({", ".join(f"`{b}`" for b in BESIDE.values())}),
