@@ -96,7 +96,7 @@ def test_hidden_init_draws_the_state_to_hidden_synapses_from_the_learner_seed():
                             seed=seed)
     n = learner.network
     expected = 0.5 + np.random.default_rng(seed).normal(0.0, sigma, (n.n_state, 4))  # 7 state x 4 hidden neurons
-    assert np.array_equal(n.theta[:n.n_state, :4], expected)
+    assert np.allclose(n.theta[:n.n_state, :4], expected, rtol=0, atol=1e-12)  # one addition per weight
     assert (n.theta[n.n_state:, 4:] == 0.5).all() and not n.theta[~n.synapses()].any()
     again = learners.make("vf_global_explore", _network(2), {"hidden": 2, "hidden_init": sigma, "theta0": 0.5},
                           seed=seed)
