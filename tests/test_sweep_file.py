@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from snn_arm import cli, sweep
+from snn_arm import cli, suite, sweep
 from snn_arm import spec as spec_lib
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -163,7 +163,7 @@ def test_the_committed_sweeps_tune_every_method_of_the_thesis_ranking():
     for path in sorted((ROOT / "tasks" / "sweeps").glob("*.toml")):
         s = sweep.load_sweep(path)
         runs = s.confirm["runs"] if s.confirm else s.base.runs
-        least = 30 if s.base.domain in ("reach", "navigate") else 10
+        least = 10 if suite.score(s.base.domain) == "return" else 30  # as test_baselines holds the specs
         assert runs >= least and s.base.runs >= least, path.name
         found[s.base.name] = s
     thesis = {p.stem for p in (ROOT / "tasks").glob("fig*.toml")}
