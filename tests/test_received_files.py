@@ -138,20 +138,6 @@ def test_figures_leading_out_of_the_folder_are_refused(received, tmp_path, capsy
     assert not list(elsewhere.iterdir())
 
 
-def test_ray_tune_s_folder_leading_out_of_the_sweep_is_refused_before_any_job(tmp_path, capsys):
-    pytest.importorskip("ray")
-    (tmp_path / "tiny.toml").write_text(TOML)
-    (tmp_path / "s.toml").write_text(SWEEP)
-    out, elsewhere = tmp_path / "out", tmp_path / "elsewhere"
-    elsewhere.mkdir()
-    out.mkdir()
-    (out / ".tune").symlink_to(elsewhere)
-    assert _cli("sweep", tmp_path / "s.toml", "--out", out) == 2
-    lines = _lines(capsys)
-    assert len(lines) == 1 and f"{out / '.tune'} leads outside {out}" in lines[0], lines
-    assert not list(elsewhere.iterdir()) and not list(out.rglob("*.npz")) and not list(out.rglob("*.ckpt"))
-
-
 @pytest.mark.parametrize("stage", ["grid", "confirm"])
 def test_a_sweep_stage_s_folder_leading_out_of_the_sweep_is_refused(tmp_path, capsys, stage):
     """grid/ or confirm/ a symlink out of the sweep folder: each configuration's folder passed its own

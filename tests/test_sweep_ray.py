@@ -3,6 +3,7 @@ kills and resumes, and the leaderboard made from the result files."""
 
 import json
 import os
+import pathlib
 import random
 import shutil
 import signal
@@ -62,6 +63,9 @@ def test_a_job_that_fails_is_named_in_one_line_and_the_others_finish(cluster, tm
     assert len(err) == 1 and err[0].startswith("snn-arm sweep: error: 2 of 8 jobs failed; the first, "
                                                "grid/vf_global/alpha_0.08 run "), err
     assert "FileExistsError" in err[0] and "Ray Tune's record: " in err[0], err
+    # The failed job's record (Ray Tune's traceback, with its pickles) is kept, outside the results.
+    record = pathlib.Path(err[0].split("Ray Tune's record: ")[1].rstrip(")"))
+    assert record.is_dir() and out not in record.parents and not (out / ".tune").exists()
     for alpha in ("0.005", "0.02"):
         assert len(list((out / f"grid/vf_global/alpha_{alpha}/runs/vf_global").glob("run_*.npz"))) == 2
     # sweep.json lists the finished configurations (what another machine would continue from).
@@ -167,6 +171,18 @@ def test_a_configuration_s_folder_holds_the_run_files_of_snn_arm_run(swept):
         loaded, runs = plots.load_results(out / folder)
         assert len(runs["vf_global"]) == 3 and (out / folder / "results.json").exists()
     assert not (out / "grid" / "cma_es").exists()  # not swept: nothing to choose, so only confirmed
+
+
+def test_a_sweep_folder_holds_data_only(swept):
+    """Ray Tune's bookkeeping pickles (tuner.pkl, its search state) stay out of the results, so a
+    sweep folder handed on holds data only: no file in it is a pickle (protocols 2 and later begin
+    with byte 0x80) and every run file and checkpoint loads without one."""
+    out = swept[0] / "out"
+    found = [p for p in out.rglob("*") if p.is_file()]
+    assert len(found) > 20 and [p for p in found if p.read_bytes()[:1] == b"\x80"] == []
+    for path in (p for p in found if p.suffix in (".npz", ".ckpt")):
+        with np.load(path, allow_pickle=False) as z:
+            [z[k] for k in z.files]
 
 
 def test_the_best_grid_setting_and_the_spec_s_run_again_on_fresh_seeds(swept):

@@ -37,7 +37,6 @@ Output folder::
     grid/<method>/<setting>/    one ``snn-arm run`` folder per configuration (spec.json with its one
     confirm/<method>/<setting>/ method, runs/, results.json), read by ``snn-arm plot``
     wall_time.json              seconds spent by every invocation of the sweep
-    .tune/                      Ray Tune's own bookkeeping (safe to delete)
 
 A killed sweep continues with ``--resume``: a job whose run file exists is not run again, an
 unfinished one continues from its checkpoint, and the files are those of an uninterrupted sweep;

@@ -15,9 +15,11 @@ from __future__ import annotations
 import logging
 import os
 import pathlib
+import shutil
 import signal
 import socket
 import sys
+import tempfile
 import time
 
 try:
@@ -29,7 +31,7 @@ except ImportError:
                       "(in the repository: pip install '.[ray]')") from None
 
 import snn_arm
-from snn_arm import files, results, runner
+from snn_arm import results, runner
 from snn_arm.spec import Spec
 
 # Ray Tune's own SIGINT handler would kill running trials: runner.Stop turns the signal into a stop
@@ -186,7 +188,6 @@ class Cluster:
         total = sum(c.spec.runs for c in configurations)
         if not jobs:
             return "finished"
-        storage = files.check_inside(out, out / ".tune")  # Ray Tune writes there
         self._start()
         # On the driver's node, so that it dies with the driver and not with another node.
         here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=False)
@@ -202,6 +203,11 @@ class Cluster:
         logging.getLogger("ray.tune").setLevel(logging.CRITICAL)
         trainable = tune.with_parameters(_job, specs={c.folder: c.spec.to_dict() for c in configurations},
                                          out=str(out), flag=flag)
+        # Ray Tune's bookkeeping holds pickles (tuner.pkl, its search state, error.pkl), so it stays out
+        # of the results folder: a temporary folder on the driver (Tune's trials save no checkpoints
+        # there, so other nodes never write to it), removed unless it holds the record of a failed job.
+        storage = pathlib.Path(tempfile.mkdtemp(prefix="snn-arm-tune-"))
+        keep = False
         tuner = tune.Tuner(
             trainable, param_space={"job": tune.grid_search(jobs)},
             tune_config=tune.TuneConfig(reuse_actors=True, max_concurrent_trials=self.workers),
@@ -210,21 +216,23 @@ class Cluster:
                                       failure_config=tune.FailureConfig(max_failures=0)))
         try:
             grid = tuner.fit()
+            if tracker.problem:
+                raise OSError(tracker.problem)
+            failed = [r for r in grid if r.error is not None]
+            lost = [r for r in failed if isinstance(r.error, LOST)]
+            if failed and len(lost) == len(failed):
+                first = lost[0].config["job"]
+                raise runner.WorkerDied(f"{len(lost)} of {len(jobs)} jobs lost their Ray worker (its node died, or "
+                                        f"it was killed or ran out of memory; the first: {first[0]} run {first[1]})")
+            if failed:
+                first, keep = failed[0], True
+                message = str(first.error).strip().splitlines()[-1]
+                raise RuntimeError(f"{len(failed)} of {len(jobs)} jobs failed; the first, {first.config['job'][0]} "
+                                   f"run {first.config['job'][1]}: {message} (Ray Tune's record: {first.path})")
         finally:
             bar.close()
-        if tracker.problem:
-            raise OSError(tracker.problem)
-        failed = [r for r in grid if r.error is not None]
-        lost = [r for r in failed if isinstance(r.error, LOST)]
-        if failed and len(lost) == len(failed):
-            first = lost[0].config["job"]
-            raise runner.WorkerDied(f"{len(lost)} of {len(jobs)} jobs lost their Ray worker (its node died, or it "
-                                    f"was killed or ran out of memory; the first: {first[0]} run {first[1]})")
-        if failed:
-            first = failed[0]
-            message = str(first.error).strip().splitlines()[-1]
-            raise RuntimeError(f"{len(failed)} of {len(jobs)} jobs failed; the first, {first.config['job'][0]} run "
-                               f"{first.config['job'][1]}: {message} (Ray Tune's record: {first.path})")
+            if not keep:
+                shutil.rmtree(storage, ignore_errors=True)
         if stop.requested or "interrupted" in tracker.statuses or len(tracker.statuses) < len(jobs):
             return "interrupted"
         return "finished"
