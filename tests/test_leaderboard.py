@@ -54,6 +54,25 @@ def test_success_needs_a_greedy_hit_and_sampled_hits_at_least_90_percent_of_the_
     assert r["hit_runs"] == 3
 
 
+def test_the_docs_count_of_runs_where_the_two_success_criteria_differ_is_the_committed_sweeps():
+    """docs/leaderboard.md says on how many of the committed sweeps' runs success from a summary (†: some
+    greedy hit) and success from the run files (the final greedy hit) agree: counted here per run."""
+    import re
+
+    root = pathlib.Path(__file__).parents[1]
+    runs = differ = 0
+    for path in sorted((root / "renders" / "sweeps").glob("*/sweep.json")):
+        for c in json.loads(path.read_text())["configurations"]:
+            r = c["per_run"]
+            for hit, greedy, first in zip(r["hit_rate"], r["final_greedy_hit_rate"], r["first_greedy_hit"]):
+                runs += 1
+                differ += (hit >= 0.9 and greedy == 1) != (hit >= 0.9 and first is not None)
+    text = " ".join((root / "docs" / "leaderboard.md").read_text().split())
+    said = re.search(r"on the committed sweeps' (\d+) runs, whose summaries hold both, the two criteria agree on "
+                     r"(\d+) and the (\d+) others", text)
+    assert said and tuple(map(int, said.groups())) == (runs, runs - differ, differ), (runs, differ)
+
+
 def test_the_median_first_hit_is_never_when_half_the_runs_never_hit():
     assert leaderboard.median_first_hit([None, None, 100]) == math.inf
     assert leaderboard.median_first_hit([None, 50, 100]) == 100
