@@ -45,6 +45,7 @@ REPRODUCE_QUICK_BASELINE = "883092d"
 TRACES_OVER_ONE_STEP = 2.0  # at most: a VF global decision with traces (gamma > 0) against one with gamma 0
 HIDDEN_OVER_TWO_LAYER = 2.0  # at most: a hidden-layer decision (8 populations) against a two-layer one
 REPRODUCE_MINUTES = 9.0     # at most: `snn-arm reproduce`, the thesis's settings, on 2 cores
+SUITE_MINUTES = 3.0         # at most: the README's test command in a fresh clone (install and tests), 2 cores
 
 
 def run_target(row: dict) -> str | None:

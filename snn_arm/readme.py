@@ -109,9 +109,10 @@ def _target(name: str, what: str, target: float, fmt: str, rows, at_most: bool =
 
 def _bench_targets(root: pathlib.Path) -> list[dict]:
     """Every target of the speed benchmark (its numbers are snn_arm.bench's), with its measured rows from
-    renders/bench.json, the committed report's wall time, and renders/reproduce_quick_time.json once it is
+    renders/bench.json, the committed report's wall time, renders/reproduce_quick_time.json once it is
     measured: ``{"baseline": {"commit": ..., "seconds": ...}, "this": {"commit": ..., "seconds": ...}}``,
-    the wall times of `snn-arm reproduce --quick` at both commits, taken in one sitting."""
+    the wall times of `snn-arm reproduce --quick` at both commits, taken in one sitting, and
+    renders/suite_time.json once measured (benchmarks/suite_time.py)."""
     b, data = bench_lib, _json(root, "renders/bench.json")
     on = " and ".join(b.RUN_TARGET_DOMAINS)
     cpu = {(r["task"], r["method"]): f" (CPU {r['run_over_raw_cpu']:.2f})" for r in data["runs"]}
@@ -148,6 +149,14 @@ def _bench_targets(root: pathlib.Path) -> list[dict]:
                            "{:.2f}x", [] if timed is None else [
                                ("chapter 5, quick", f"{timed['this']['commit']} against {timed['baseline']['commit']}",
                                 timed["baseline"]["seconds"] / timed["this"]["seconds"])]))
+    suite = root / "renders/suite_time.json"
+    tests = json.loads(suite.read_text()) if suite.exists() else None
+    targets.append(_target("the README's test command", "the README's test command in a fresh clone, install and "
+                           "tests (`python benchmarks/suite_time.py`)", b.SUITE_MINUTES, "{:.1f} min",
+                           [] if tests is None else [("the suite", tests["commit"], tests["seconds"] / 60)],
+                           at_most=True, notes=None if tests is None else {
+                               ("the suite", tests["commit"]): f" (the tests {tests['tests_seconds'] / 60:.1f} min: "
+                               f"{tests['pytest_summary'].strip('= ')})"}))
     return targets
 
 

@@ -146,7 +146,7 @@ def test_bench_names_a_missing_spec_before_measuring_anything(tmp_path, capsys):
     assert out == "" and f"no spec file {tmp_path / 'fig5_2_constant.toml'}" in err
 
 
-def _bench_folder(root, quick_time=None):
+def _bench_folder(root, quick_time=None, suite_time=None):
     """A committed-files folder with a hand-written bench.json (and a report's thesis wall time of 12 min)."""
     runs = [("reach/constant", "VF global", "vf_global", {"gamma": 0.0}, 0.90),
             ("navigate/default", "VF global", "vf_global", {}, 0.68),
@@ -172,6 +172,8 @@ def _bench_folder(root, quick_time=None):
     (root / "renders/bench.json").write_text(json.dumps(data))
     if quick_time is not None:
         (root / "renders/reproduce_quick_time.json").write_text(json.dumps(quick_time))
+    if suite_time is not None:
+        (root / "renders/suite_time.json").write_text(json.dumps(suite_time))
 
 
 def test_the_targets_table_says_each_target_s_worst_row_met_or_missed_by_how_much(tmp_path):
@@ -202,12 +204,16 @@ def test_the_targets_table_says_each_target_s_worst_row_met_or_missed_by_how_muc
         "| `snn-arm reproduce`, the thesis's settings (the committed report's wall time, run while other work shared "
         "the machine): <= 9.0 min | 12.0 min (chapter 5) | missed by 33% |",
         "| `snn-arm reproduce --quick` against commit 883092d's (wall time, one sitting): >= 2.00x | not measured yet "
-        "| - |"]
+        "| - |",
+        "| the README's test command in a fresh clone, install and tests (`python benchmarks/suite_time.py`): "
+        "<= 3.0 min | not measured yet | - |"]
 
 
 def test_the_long_table_judges_every_row_and_the_readme_counts_the_targets_met(tmp_path):
     _bench_folder(tmp_path, quick_time={"baseline": {"commit": "883092d", "seconds": 300.0},
-                                        "this": {"commit": "abc1234", "seconds": 100.0}})
+                                        "this": {"commit": "abc1234", "seconds": 100.0}},
+                  suite_time={"commit": "abc1234", "seconds": 300.0, "tests_seconds": 240.0,
+                              "pytest_summary": "===== 800 passed in 240.00s (0:04:00) ====="})
     rows = readme.bench(tmp_path).splitlines()[4:]
     assert rows[:4] == [
         "| whole run / raw mj_step, VF global, gamma 0 | reach/constant | VF global | 0.90 (CPU 0.91) | >= 0.85 "
@@ -218,20 +224,24 @@ def test_the_long_table_judges_every_row_and_the_readme_counts_the_targets_met(t
         "| 0.80 (CPU 0.81) | >= 0.75 | met |",
         "| whole run / raw mj_step, every other built-in learner | reach/constant | CMA-ES | 0.60 (CPU 0.61) | >= 0.75 "
         "| missed by 20% |"]
-    # every measured row once: 6 whole runs, 1 workers, 2 x 3 env rows, traces, hidden layer, 2 reproductions
-    assert len(rows) == 6 + 1 + 6 + 2 + 2
+    # every measured row once: 6 whole runs, 1 workers, 2 x 3 env rows, traces, hidden layer, 2 reproductions,
+    # the test command
+    assert len(rows) == 6 + 1 + 6 + 2 + 2 + 1
     assert "| env.step / raw mj_step | navigate/default | - | 85% | >= 90% | missed by 6% |" in rows  # 0.051 / 0.9
     assert ("| workers 2 / workers 1 | reach/constant | VF global | 1.71x (CPU: workers 1 8.0 s, workers 2 9.5 s) "
             "| >= 1.80x | missed by 5% |") in rows
     assert ("| `reproduce --quick` speed-up | chapter 5, quick | abc1234 against 883092d | 3.00x | >= 2.00x "
             "| met |") in rows
+    # (5.0 - 3.0) / 3.0 = 67 %
+    assert ("| the README's test command | the suite | abc1234 | 5.0 min (the tests 4.0 min: 800 passed in 240.00s "
+            "(0:04:00)) | <= 3.0 min | missed by 67% |") in rows
     assert rows[-2:] == [
         "| whole run / raw mj_step | cartpole/balance | VF global (gamma 0) | 0.03 (CPU 0.04) | none: not the arm's "
         "physics | - |",
         "| whole run / raw mj_step | reach/constant | PPO | 0.05 (CPU 0.06) | none: deep RL, the extra .[baselines] "
         "| - |"]
-    # met: the traces and the --quick speed-up, of 10 targets
-    assert readme.bench_summary(tmp_path) == ("  2 of 10 targets met ([each](docs/results.md#speed)); a whole run with "
+    # met: the traces and the --quick speed-up, of 11 targets
+    assert readme.bench_summary(tmp_path) == ("  2 of 11 targets met ([each](docs/results.md#speed)); a whole run with "
                                               "VF global at 0.68 of raw `mj_step` (>= 0.85).")
     assert readme.bench_profile(tmp_path).splitlines()[2:] == [
         "| task | method | runs | episodes | a decision | physics (MuJoCo) | learner |",
