@@ -66,6 +66,9 @@ def test_a_job_that_fails_is_named_in_one_line_and_the_others_finish(cluster, tm
     # The failed job's record (Ray Tune's traceback, with its pickles) is kept, outside the results.
     record = pathlib.Path(err[0].split("Ray Tune's record: ")[1].rstrip(")"))
     assert record.is_dir() and out not in record.parents and not (out / ".tune").exists()
+    storage = record.parents[1]  # <storage>/<stage's experiment>/<trial>
+    assert storage.name.startswith("snn-arm-tune-")
+    shutil.rmtree(storage)
     for alpha in ("0.005", "0.02"):
         assert len(list((out / f"grid/vf_global/alpha_{alpha}/runs/vf_global").glob("run_*.npz"))) == 2
     # sweep.json lists the finished configurations (what another machine would continue from).
