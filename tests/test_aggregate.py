@@ -289,7 +289,8 @@ def test_the_aggregate_table_is_the_hand_computed_one(tmp_path):
         assert a["IQM"][0] == pytest.approx(hand_iqm(x), abs=1e-12)
         assert (f"| {family} | {members} | 2 x 4 | {stats.fmt_ci(*a['IQM'], digits=2)} | "
                 f"{stats.fmt_ci(*a['optimality gap'], digits=2)} |") in text
-        assert f"{hand_iqm(x):.2f} [" in text.split(f"| {family} | {members} |")[1].split("\n")[0]
+        iqm_cell, gap_cell = text.split(f"| {family} | {members} | 2 x 4 | ")[1].split("\n")[0].split(" | ")[:2]
+        assert iqm_cell.startswith(f"{hand_iqm(x):.2f} [") and gap_cell.startswith(f"{hand_gap(x):.2f} [")
     vf_global = np.array([[1 - d / 8 for d in binary["VF global"][1]],
                           [1 - d / 10 for d in constant["VF global"][1]]]).T
     assert f"| VF global | SNN rules | 2 x 4 | {hand_iqm(vf_global):.2f} [" in text

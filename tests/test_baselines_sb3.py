@@ -75,11 +75,14 @@ def test_a_baseline_learns_as_sb3s_own_learn_loop_does(name, domain, task, kwarg
     learner = make(name, Network(env.unwrapped._env.observation_spec(), env.unwrapped._env.action_spec()), params,
                    seed=seed)
     observation, _ = env.reset(seed=seed)
+    cut_off = 0
     for _ in range(steps):
         observation, reward, terminated, truncated, _ = env.step(learner.act(observation))
         learner.observe(reward, terminated or truncated, observation if truncated and not terminated else None)
+        cut_off += truncated and not terminated
         if terminated or truncated:
             observation, _ = env.reset()
+    assert cut_off > 0 or domain != "navigate"  # the bootstrap at a cut-off is exercised where it is promised
     learner.act(observation)  # an update due mid-episode is made at the next decision, with its value
     assert learner.updates == 3
     ours, theirs = learner.policy.state_dict(), reference.policy.state_dict()
@@ -205,6 +208,11 @@ def test_a_reproduction_with_the_baselines_judges_the_report_it_has_just_written
     for name in ("beyond_pendulum", "baselines_pendulum_swingup"):
         text = (ROOT / "tasks" / f"{name}.toml").read_text().replace("\nepisodes = ", "\nepisodes = 2\n# was ")
         (tasks / f"{name}.toml").write_text(text)
+    # An earlier invocation's verdicts, which the page must not read.
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "verdicts.json").write_text(json.dumps({"delayed": {"label": "an earlier run", "claims": [
+        {"spec": "beyond_pendulum", "claim": "Target", "target": "Target", "verdict": "**missed**",
+         "evidence": "evidence of an earlier invocation"}]}}))
     path = report.reproduce(tmp_path / "out", tasks_dir=tasks, parts=("delayed", "baselines"), runs=1, workers=1,
                             progress_bar=False)
     assert path.name == "REPORT.md"
@@ -213,3 +221,4 @@ def test_a_reproduction_with_the_baselines_judges_the_report_it_has_just_written
     assert missed["verdict"] == "**missed**"
     page = (tmp_path / "out" / "BASELINES.md").read_text()
     assert f"- beyond_pendulum: {missed['target']} (missed by the report's methods: {missed['evidence']})" in page
+    assert "an earlier invocation" not in page and missed["evidence"] != "evidence of an earlier invocation"

@@ -64,6 +64,7 @@ def test_with_a_hidden_layer_only_the_action_layer_is_lenient():
     learner = learners.VFGlobalExplore(network, learners.Softmax(2.5), alpha=alpha, seed=3, kappa=kappa)
     learner.act(OBS)
     (s1, h1, u1, _), (s2, a2, u2, _) = learner._steps
+    assert R < u1.reshape(-1)[h1].sum() and R < u2.reshape(-1)[a2].sum()  # both errors negative, so leniency shows
     learner.observe(R, last=True)
     for (rows, cols), pre, post, u, rate in (((slice(0, 7), slice(0, 4)), s1, h1, u1, alpha),
                                              ((slice(7, None), slice(4, None)), s2, a2, u2, kappa * alpha)):

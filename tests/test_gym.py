@@ -59,6 +59,7 @@ def test_a_seeded_reset_gives_the_suite_episodes(domain, task):
     env = gym.make(env_id(domain, task), **kwargs)
     reference = suite.load(domain, task, task_kwargs={"random": 5, **kwargs})
     rng = np.random.default_rng(0)
+    cut_off = 0
     for episode in range(12):
         observation, info = env.reset(seed=5) if episode == 0 else env.reset()  # then the stream goes on
         timestep = reference.reset()
@@ -73,9 +74,11 @@ def test_a_seeded_reset_gives_the_suite_episodes(domain, task):
             timestep = reference.step(bits)
             assert reward == timestep.reward and terminated == (timestep.last() and timestep.discount == 0)
             assert truncated == (timestep.last() and timestep.discount == 1)
+            cut_off += truncated
             task_ = reference.task
             assert info == {"distance": task_.distance_to_target(reference.physics),
                             "hit": task_.target_hit(reference.physics), "wall": task_.hit_wall}
+    assert cut_off > 0 or domain != "navigate"  # the time limit's flag is compared where it happens
     first = env.reset(seed=5)[0]
     assert np.array_equal(first["state"], suite.load(domain, task, task_kwargs={"random": 5, **kwargs})
                           .reset().observation["state"])

@@ -2,6 +2,7 @@
 its examples run; the command table (docs/cli.md) says what the CLI takes."""
 
 import argparse
+import os
 import pathlib
 import re
 
@@ -128,6 +129,16 @@ def test_the_two_commands_are_there_verbatim_and_ci_runs_the_second():
     assert commands == ["python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/snn-arm reproduce --quick",
                         'python3 -m venv .venv && .venv/bin/pip install ".[test]" && .venv/bin/python -m pytest'] == \
         [commands[0], ci]
+
+
+@pytest.mark.skipif(not os.environ.get("SNN_ARM_CI"), reason="only under .ci/run, which installs every extra")
+def test_ci_has_every_extra_so_that_no_test_skips_for_want_of_one():
+    """The tests of Ray's sweeps and of the deep-RL baselines skip where their extra is missing (it is optional);
+    under CI a missing extra must fail here rather than leave those tests skipped."""
+    import importlib
+
+    for module in ("ray.tune", "stable_baselines3", "torch"):
+        importlib.import_module(module)
 
 
 @pytest.mark.parametrize("page", ["README.md", "docs/results.md", "docs/cli.md", "docs/README.md"])
