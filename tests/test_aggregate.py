@@ -284,7 +284,7 @@ def test_the_aggregate_table_is_the_hand_computed_one(tmp_path):
     # (runs x tasks), the tasks in the board's order (binary, then constant: sweeps sort by name)
     snn = np.array([[1 - d / 8 for d in binary["VF local"][1]], [1 - d / 10 for d in constant["VF global"][1]]]).T
     cma = np.array([[1 - d / 8 for d in binary["CMA-ES"][1]], [1 - d / 10 for d in constant["CMA-ES"][1]]]).T
-    for family, x, members in (("SNN rules", snn, "VF global, VF local"), ("black box", cma, "CMA-ES")):
+    for family, x, members in (("SNN rules", snn, "VF global; VF local"), ("black box", cma, "CMA-ES")):
         a = stats.aggregate_ci(x)
         assert a["IQM"][0] == pytest.approx(hand_iqm(x), abs=1e-12)
         assert (f"| {family} | {members} | 2 x 4 | {stats.fmt_ci(*a['IQM'], digits=2)} | "

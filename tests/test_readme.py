@@ -83,12 +83,12 @@ def test_the_ranking_is_the_leaderboard_s_families_table_in_one_line(tmp_path):
     (tmp_path / "renders").mkdir()
     table = ("| family | methods (best per task) | tasks x runs | IQM [95 % CI] | optimality gap [95 % CI] |\n"
              "|---|---|---|---|---|\n"
-             "| SNN rules | VF global, VF local | 2 x 30 | 0.90 [0.80, 0.95] | 0.10 [0.05, 0.20] |\n"
+             "| SNN rules | VF global; VF local | 2 x 30 | 0.90 [0.80, 0.95] | 0.10 [0.05, 0.20] |\n"
              "| deep RL | PPO | 2 x 10 | 0.50 [0.40, 0.60] | 0.50 [0.40, 0.60] |\n\n- P(...)\n")
     (tmp_path / "renders/leaderboard.md").write_text(
-        "# x\n\n| random | table |\n\nFamilies on the 2 tasks every family has: reach/constant, 25000 episodes, "
+        "# x\n\n| random | table |\n\nFamilies on the 2 tasks every family has: reach/constant, 25000 episodes; "
         "navigate/default, 1000 episodes.\n\n" + table)
-    assert readme.ranking(tmp_path) == ("  SNN rules (VF global, VF local) 0.90 [0.80, 0.95]; deep RL (PPO) 0.50 "
+    assert readme.ranking(tmp_path) == ("  SNN rules (VF global; VF local) 0.90 [0.80, 0.95]; deep RL (PPO) 0.50 "
                                         "[0.40, 0.60] (on the 2 tasks every family has).")
     (tmp_path / "renders/leaderboard.md").write_text(
         "Families on the 1 tasks every family has: reach/binary, 50000 episodes.\n\n" + table)
