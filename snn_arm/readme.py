@@ -29,6 +29,11 @@ def _json(root: pathlib.Path, path) -> dict:
     return json.loads((root / path).read_text())
 
 
+def _json_if_measured(root: pathlib.Path, path) -> dict | None:
+    """A committed measurement that may not be taken yet: its JSON, or None."""
+    return _json(root, path) if (root / path).exists() else None
+
+
 def _thesis_minutes(root: pathlib.Path) -> float:
     """The wall time of the committed report's thesis runs, in minutes."""
     return sum(_json(root, p.relative_to(root))["wall_time"] for p in (root / REPORT).glob("fig*/results.json")) / 60
@@ -142,15 +147,13 @@ def _bench_targets(root: pathlib.Path) -> list[dict]:
         _target("`snn-arm reproduce`", "`snn-arm reproduce`, the thesis's settings (the committed report's wall time, "
                 "run while other work shared the machine)", b.REPRODUCE_MINUTES, "{:.1f} min",
                 [("chapter 5", "-", _thesis_minutes(root))], at_most=True)]
-    quick = root / "renders/reproduce_quick_time.json"
-    timed = json.loads(quick.read_text()) if quick.exists() else None
+    timed = _json_if_measured(root, "renders/reproduce_quick_time.json")
     targets.append(_target("`reproduce --quick` speed-up", f"`snn-arm reproduce --quick` against commit "
                            f"{b.REPRODUCE_QUICK_BASELINE}'s (wall time, one sitting)", b.REPRODUCE_QUICK_SPEEDUP,
                            "{:.2f}x", [] if timed is None else [
                                ("chapter 5, quick", f"{timed['this']['commit']} against {timed['baseline']['commit']}",
                                 timed["baseline"]["seconds"] / timed["this"]["seconds"])]))
-    suite = root / "renders/suite_time.json"
-    tests = json.loads(suite.read_text()) if suite.exists() else None
+    tests = _json_if_measured(root, "renders/suite_time.json")
     targets.append(_target("the README's test command", "the README's test command in a fresh clone, install and "
                            "tests (`python benchmarks/suite_time.py`)", b.SUITE_MINUTES, "{:.1f} min",
                            [] if tests is None else [("the suite", tests["commit"], tests["seconds"] / 60)],

@@ -4,12 +4,15 @@ summaries of a real sweep are checked in test_sweep_ray)."""
 import json
 import math
 import pathlib
+import re
 
 import numpy as np
 import pytest
 
 from snn_arm import cli, leaderboard
 from snn_arm import spec as spec_lib
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def config(folder, method, values, seed=1, hit_rate=None, greedy=None, first=None, status="done", params=None):
@@ -57,17 +60,14 @@ def test_success_needs_a_greedy_hit_and_sampled_hits_at_least_90_percent_of_the_
 def test_the_docs_count_of_runs_where_the_two_success_criteria_differ_is_the_committed_sweeps():
     """docs/leaderboard.md says on how many of the committed sweeps' runs success from a summary (†: some
     greedy hit) and success from the run files (the final greedy hit) agree: counted here per run."""
-    import re
-
-    root = pathlib.Path(__file__).parents[1]
     runs = differ = 0
-    for path in sorted((root / "renders" / "sweeps").glob("*/sweep.json")):
+    for path in sorted((ROOT / "renders" / "sweeps").glob("*/sweep.json")):
         for c in json.loads(path.read_text())["configurations"]:
             r = c["per_run"]
             for hit, greedy, first in zip(r["hit_rate"], r["final_greedy_hit_rate"], r["first_greedy_hit"]):
                 runs += 1
                 differ += (hit >= 0.9 and greedy == 1) != (hit >= 0.9 and first is not None)
-    text = " ".join((root / "docs" / "leaderboard.md").read_text().split())
+    text = " ".join((ROOT / "docs" / "leaderboard.md").read_text().split())
     said = re.search(r"on the committed sweeps' (\d+) runs, whose summaries hold both, the two criteria agree on "
                      r"(\d+) and the (\d+) others", text)
     assert said and tuple(map(int, said.groups())) == (runs, runs - differ, differ), (runs, differ)
@@ -154,12 +154,11 @@ def test_no_finished_sweep_says_how_to_make_one(tmp_path):
 
 
 def test_the_committed_leaderboard_is_what_its_committed_summaries_give(tmp_path, monkeypatch):
-    root = pathlib.Path(__file__).resolve().parents[1]
-    monkeypatch.chdir(root)  # the page names the folders as given, relative to the repository
+    monkeypatch.chdir(ROOT)  # the page names the folders as given, relative to the repository
     out = leaderboard.write("tasks/sweeps", "renders/sweeps", tmp_path / "leaderboard.md",
                             random_file=cli.RANDOM_FILE, reports_dir=cli.REPORT_DIR)
     made = out.read_text().replace(str(out), "renders/leaderboard.md")
-    assert made == (root / "renders" / "leaderboard.md").read_text(), \
+    assert made == (ROOT / "renders" / "leaderboard.md").read_text(), \
         "rebuild it with `snn-arm leaderboard --out renders/leaderboard.md`"
 
 
