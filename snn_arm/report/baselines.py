@@ -350,7 +350,8 @@ def figures(out, specs) -> None:
         ax.invert_yaxis()
         label = _metric_name(key)
         ax.set(xlabel=f"{label}, last 5 % of episodes ({'higher' if sign > 0 else 'lower'} is better)")
-        ax.set_title(f"{spec.domain}/{spec.task}: one dot per run, bar: mean\nbeside {name}", fontsize=10)  # 2 lines: long names
+        # "beside" on its own line: a long spec name would be cut at the figure's edge
+        ax.set_title(f"{spec.domain}/{spec.task}: one dot per run, bar: mean\nbeside {name}", fontsize=10)
         ax.grid(alpha=0.3, axis="x")
         plots._save(fig, plots.figures_dir(pathlib.Path(out) / spec.name) / "versus_snn.png")
 
