@@ -258,14 +258,16 @@ def test_a_learner_s_cost_can_be_timed_in_turns_with_a_base_learner():
 
 
 def test_the_committed_suite_time_bears_out_why_docs_say_its_target_is_missed():
-    """docs/experiments.md: the README's test command misses 3 minutes because its tests take more CPU time than
-    the machine's cores give in 3 minutes: so in the committed measurement, with its commit's tests all passing."""
+    """docs/experiments.md: the README's test command misses 3 minutes because its steps (the install, then the
+    tests) take more CPU time than the machine's cores give in 3 minutes: so in the committed measurement, with its
+    commit's tests all passing."""
     root = readme.ROOT
     timed = json.loads((root / "renders/suite_time.json").read_text())
     tests = timed["steps"][-1]
     assert tests["command"].endswith("python -m pytest --durations=0") and tests["exit_code"] == 0
     assert re.fullmatch(r"=* \d+ passed(, \d+ skipped)? in .*", timed["pytest_summary"]), timed["pytest_summary"]
     if timed["seconds"] > 60 * bench.SUITE_MINUTES:  # missed: the docs give the reason
-        assert "the tests alone take more CPU time than two cores give in 3" in " ".join(
+        assert "the install and the tests take more CPU time than two cores give in 3" in " ".join(
             (root / "docs/experiments.md").read_text().split())
-        assert timed["cores"] == 2 and tests["cpu_seconds"] > timed["cores"] * 60 * bench.SUITE_MINUTES
+        cpu = sum(step["cpu_seconds"] for step in timed["steps"])
+        assert timed["cores"] == 2 and cpu > timed["cores"] * 60 * bench.SUITE_MINUTES
