@@ -293,13 +293,12 @@ def lines(agg: dict, section_title, figure_name: str, random_file) -> list[str]:
                    "leaderboard's inputs measures it)")
     if agg["left_out"]:
         out.append("")
-    if agg["families"]:
+    if agg["families"]:  # "; " between items: a task's title and a method's name may hold a comma
         out += [f"Families on the {len(agg['common'])} tasks every family has: "
                 + "; ".join(section_title(k) for k in agg["common"]) + ".", "",
                 "| family | methods (best per task) | tasks x runs | IQM [95 % CI] | optimality gap [95 % CI] |",
                 "|---|---|---|---|---|"]
         for fam, f in agg["families"].items():
-            # "; " between names: a method's name may hold a comma ("CMA-ES, hidden 8")
             out.append(f"| {fam} | {'; '.join(f['members'])} | {len(agg['common'])} x {f['runs']} | "
                        f"{_ci(f['aggregate']['IQM'])} | {_ci(f['aggregate']['optimality gap'])} |")
         out.append("")
