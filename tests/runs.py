@@ -5,6 +5,10 @@ import numpy as np
 from snn_arm import results, runner
 from snn_arm import spec as spec_lib
 
+# Why a test of sweeps skips: they run on the optional extra [ray] (.ci/run installs every extra, and
+# fails rather than skips without one). pytest.importorskip("ray", reason=NEEDS_RAY) where it is needed.
+NEEDS_RAY = "the sweeps on Ray need pip install 'snn-arm[ray]'"
+
 
 def tiny(**changes):
     """Two methods x two runs of 40 episodes on a 3-link reach/constant: seconds to run."""

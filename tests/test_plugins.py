@@ -10,7 +10,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from runs import arrays, assert_same_arrays, stop_after
+from runs import NEEDS_RAY, arrays, assert_same_arrays, stop_after
 
 from snn_arm import cli, leaderboard, learners, results, runner
 from snn_arm import spec as spec_lib
@@ -266,7 +266,7 @@ def test_a_checkpoint_refuses_objects(tmp_path):
 
 
 def test_a_sweep_of_a_plugin_on_ray_and_its_leaderboard(installed, tmp_path):
-    ray = pytest.importorskip("ray")
+    ray = pytest.importorskip("ray", reason=NEEDS_RAY)
     _spec(tmp_path, text=SPEC.replace("episodes = 40", "episodes = 20"))
     (tmp_path / "sweeps").mkdir()
     (tmp_path / "sweeps" / "es.toml").write_text('spec = "../one_plus_one_es.toml"\n[grid]\n"ES.sigma0" = [0.1, 1.0]\n')

@@ -14,7 +14,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from runs import arrays, assert_same_arrays
+from runs import NEEDS_RAY, arrays, assert_same_arrays
 
 from snn_arm import cli, files, results, runner
 from snn_arm import spec as spec_lib
@@ -115,7 +115,7 @@ def test_a_lock_file_that_is_not_a_plain_file_is_refused_and_left_alone(received
 
 
 def test_a_symlinked_lock_of_a_sweep_is_refused_on_resume(tmp_path, capsys):
-    pytest.importorskip("ray")
+    pytest.importorskip("ray", reason=NEEDS_RAY)
     (tmp_path / "tiny.toml").write_text(TOML)
     (tmp_path / "s.toml").write_text(SWEEP)
     victim, out = tmp_path / "precious.txt", tmp_path / "out"
@@ -143,7 +143,7 @@ def test_a_sweep_stage_s_folder_leading_out_of_the_sweep_is_refused(tmp_path, ca
     """grid/ or confirm/ a symlink out of the sweep folder: each configuration's folder passed its own
     check (its runs/ stay inside it) and spec.json and the run files went outside. The grid stage is
     made finished beforehand, so that the confirmation stage is reached without Ray running a job."""
-    pytest.importorskip("ray")
+    pytest.importorskip("ray", reason=NEEDS_RAY)
     from snn_arm import sweep
 
     (tmp_path / "tiny.toml").write_text(TOML)

@@ -16,11 +16,11 @@ import time
 
 import numpy as np
 import pytest
-from runs import InProcess, arrays, assert_same_arrays
+from runs import NEEDS_RAY, InProcess, arrays, assert_same_arrays
 
 from snn_arm import runner, sweep
 
-pytest.importorskip("ray")
+pytest.importorskip("ray", reason=NEEDS_RAY)
 from snn_arm.sweep import ray_tune  # noqa: E402 - needs Ray
 
 RAY = os.path.join(os.path.dirname(sys.executable), "ray")  # the ray command of this Python's environment

@@ -13,12 +13,12 @@ import time
 
 import numpy as np
 import pytest
-from runs import InProcess, arrays, assert_same_arrays
+from runs import NEEDS_RAY, InProcess, arrays, assert_same_arrays
 
 from snn_arm import leaderboard, plots, results, runner, stats, sweep
 from snn_arm import spec as spec_lib
 
-ray = pytest.importorskip("ray")
+ray = pytest.importorskip("ray", reason=NEEDS_RAY)
 
 SPEC = """domain = "reach"
 task = "constant"
