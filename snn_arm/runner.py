@@ -642,11 +642,14 @@ class WorkerDied(RuntimeError):
     """A worker process died (killed, out of memory); finished runs and checkpoints are kept."""
 
 
-def _context():
+def _context(spec: Spec):
     """Workers forked from a fork server that has imported the runner once (a spawned worker spends a
-    second or more of CPU importing it), never from the main process: they start clean of its
-    MuJoCo/GL state. The server lives as long as the main process."""
-    multiprocessing.set_forkserver_preload([__name__])
+    second or more of CPU importing it), and the modules the spec's learners name in ``PRELOAD``
+    (pycma: another second), never from the main process: they start clean of its MuJoCo/GL state.
+    The server lives as long as the main process, with the preload of the first spec it ran."""
+    preload = [m for method in spec.methods if not method.recorded
+               for m in getattr(learners.learner_class(method.learner), "PRELOAD", ())]
+    multiprocessing.set_forkserver_preload(list(dict.fromkeys([__name__, *preload])))
     return multiprocessing.get_context("forkserver")
 
 
@@ -656,7 +659,7 @@ def _run_in_pool(spec, out, groups, workers, bar, stop, clock) -> list[str]:
 
     # Threaded eigendecompositions (CMA-ES) in every worker would fight over the cores.
     snn_arm.single_thread_blas()
-    ctx = _context()
+    ctx = _context(spec)
     counter, stop_event = ctx.Value("q", 0), ctx.Event()
     seen, outcomes = 0, []
     # An executor, not a Pool: a worker that dies breaks it loudly instead of hanging the run.

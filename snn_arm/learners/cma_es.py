@@ -57,6 +57,7 @@ class CMAES:
     replays the generations.
     """
 
+    PRELOAD = ("cma",)  # imported once in the runner's fork server, not in every worker
     PARAMS = {
         "beta": P.beta(1.0),
         "sigma0": P.Param(1.0, lambda v, f: checks.number(P.weight(v, f), f, low=0, low_open=True),

@@ -108,6 +108,7 @@ class OnPolicy:
 
     ALGORITHM: str
     PARAMS: dict
+    PRELOAD = ("stable_baselines3", "torch")  # seconds to import: once in the runner's fork server
 
     def __init__(self, network: net.Network, params: dict, seed):
         sb3, torch = _sb3()
