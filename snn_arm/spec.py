@@ -16,6 +16,7 @@ and snn-arm reads its run files but cannot run it (``check_runnable``).
 from __future__ import annotations
 
 import dataclasses
+import json
 import pathlib
 import re
 import tomllib
@@ -153,26 +154,49 @@ def parse_spec(data: dict, name: str = "spec", runs=None, episodes=None, seed=No
     spec = Spec(name=name, title=data.get("title", name), figure=str(data.get("figure", "")),
                 domain=data["domain"], task=data["task"], task_kwargs=task_kwargs, runs=runs, episodes=episodes,
                 seed=seed, eval_every=eval_every, eval_episodes=eval_episodes, methods=tuple(methods))
-    # Build the task and every learner once, so a bad kwarg fails now, not in a worker.
+    _build(spec, stored)
+    return spec
+
+
+# The builds that passed, by what they were built from: a spec read again (every results folder a
+# leaderboard reads, a report's specs at each step) is not built again. Its learners' classes are in
+# the key, so a learner name given to another class is built anew.
+_BUILDS: dict[tuple, list[tuple[int, str]]] = {}  # -> the methods whose learner misses an optional dependency
+_MAX_BUILDS = 1024
+
+
+def _build(spec: Spec, stored: bool) -> None:
+    """Builds the task and every learner once, so that a bad kwarg fails now, not in a worker: SpecError
+    naming the field (a learner missing an optional dependency passes when ``stored``)."""
+    methods = [(k, m) for k, m in enumerate(spec.methods) if not m.recorded]
+    key = (json.dumps([spec.domain, spec.task, spec.task_kwargs, [[m.learner, m.params] for _, m in methods]],
+                      sort_keys=True, default=repr), *(learners_lib.learner_class(m.learner) for _, m in methods))
+    if key in _BUILDS:
+        if _BUILDS[key] and not stored:
+            k, why = _BUILDS[key][0]
+            raise SpecError(f"methods[{k}]: {why}")
+        return
     try:
         env = make_env(spec, 0)
     except (ValueError, TypeError) as error:
         message = str(error)  # task checks start with the kwarg's name when they know it
         field = re.match(r"(\w+)(:| must)", message)
-        known = field is not None and (field.group(1) in task_kwargs or field.group(1) == "grid")
+        known = field is not None and (field.group(1) in spec.task_kwargs or field.group(1) == "grid")
         raise SpecError(f"task_kwargs.{message}" if known else f"task_kwargs: {message}") from None
-    for k, method in enumerate(spec.methods):
-        if method.recorded:
-            continue
+    missing = []
+    for k, method in methods:
         try:
             make_learner(method, env, 0)
         except learners_lib.MissingDependency as error:
             if not stored:
                 raise SpecError(f"methods[{k}]: {error}") from None
+            missing.append((k, str(error)))
         except ValueError as error:
             field = "." if str(error).startswith("hidden:") else ": "  # the network's size check names hidden
             raise SpecError(f"methods[{k}]{field}{error}") from None
-    return spec
+    if len(_BUILDS) >= _MAX_BUILDS:
+        _BUILDS.clear()
+    _BUILDS[key] = missing
 
 
 def _method(m, where: str, episodes: int) -> Method:

@@ -131,3 +131,21 @@ def test_bad_environment_kwargs_name_the_field(kwargs, message):
 def test_bad_random_names_the_field(random):
     with pytest.raises(ValueError, match="random: must be"):
         common.check_random(random)
+
+
+def test_a_spec_checked_again_is_built_again_when_its_learner_is_another_class(monkeypatch):
+    """The task and learners a spec names are built once per distinct build (a leaderboard reads every
+    folder's spec, a report each spec several times); a learner name given to another class since, a
+    plug-in's new version say, is built again and its refusal named."""
+    from snn_arm import learners
+
+    spec_lib.parse_spec(tiny(), name="tiny")
+
+    class Refusing(learners.learner_class("vf_global")):
+        @classmethod
+        def create(cls, network, params, seed=None):
+            raise ValueError("alpha: refused by the new version")
+
+    monkeypatch.setitem(learners.REGISTRY, "vf_global", Refusing)
+    with pytest.raises(spec_lib.SpecError, match=r"methods\[0\]: alpha: refused by the new version"):
+        spec_lib.parse_spec(tiny(), name="tiny")
