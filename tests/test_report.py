@@ -5,7 +5,7 @@ import shutil
 import numpy as np
 import pytest
 
-from snn_arm import report
+from snn_arm import plots, report
 from snn_arm import spec as spec_lib
 from snn_arm.report import thesis
 
@@ -40,8 +40,10 @@ def test_report_has_every_experiment_claim_and_figure(tiny_reproduction):
     assert text.count(" +- ") >= sum(len(s.methods) for s in specs)
 
 
-def test_resume_reuses_the_runs(tiny_reproduction):
+def test_resume_reuses_the_runs(tiny_reproduction, monkeypatch):
     out, path = tiny_reproduction
+    # The figures are drawn from the same files again (as the fixture drew them): not what is checked here.
+    monkeypatch.setattr(plots, "make_figures", lambda folder: [])
     stamps = {p: p.stat().st_mtime_ns for p in out.rglob("run_*.npz")}
     report.reproduce(out, tasks_dir=ROOT / "tasks", runs=1, episode_scale=0.002, workers=1, resume=True,
                      progress_bar=False)
