@@ -196,10 +196,10 @@ def _draw_weights(ax, fig, weights: np.ndarray, rows: _Layer, cols: _Layer, titl
     limit = float(np.abs(weights).max()) or 1.0  # symmetric limits centre the colormap at 0
     image = ax.imshow(weights, cmap="RdBu_r", vmin=-limit, vmax=limit, aspect="auto", interpolation="nearest")
     fig.colorbar(image, ax=ax, fraction=0.06, label="weight \u03b8")
-    for start in rows.starts[1:]:
-        ax.axhline(start - 0.5, color="0.2", lw=0.5)
-    for start in cols.starts[1:]:
-        ax.axvline(start - 0.5, color="0.2", lw=0.5)
+    # The populations' borders across the image, one collection each way (a line apiece costs ~10x more to draw)
+    n_rows, n_cols = weights.shape
+    ax.hlines(np.asarray(rows.starts[1:]) - 0.5, -0.5, n_cols - 0.5, color="0.2", lw=0.5)
+    ax.vlines(np.asarray(cols.starts[1:]) - 0.5, -0.5, n_rows - 0.5, color="0.2", lw=0.5)
     if len(rows.starts) > 1:
         ax.set_yticks(*_population_ticks(rows.starts, rows.sizes, rows.names), fontsize=7)
         ylabel = f"{rows.what}: populations"
