@@ -204,6 +204,12 @@ def _start(tmp_path, out, workers):
     return cmd, subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
 
 
+def _resume(cmd) -> int:
+    """The interrupted command again with --resume, in this process: what it continues from is on disk only
+    (a process of its own would spend seconds starting, importing and forking its workers anew)."""
+    return cli.main([*cmd[3:], "--resume"])
+
+
 def _children(pid, pattern=None) -> list[str]:
     return subprocess.run(["pgrep", *(["-f", pattern] if pattern else []), "-P", str(pid)], capture_output=True,
                           text=True).stdout.split()
@@ -244,7 +250,7 @@ def test_a_signal_stops_the_workers_in_one_line_and_resume_finishes_the_same(tmp
     assert lines == [f"interrupted: finished runs and checkpoints are kept in {out}; continue with --resume"], err
     wall = json.loads((out / "wall_time.json").read_text())
     assert wall["invocations"][-1]["status"] == "interrupted" and wall["seconds"] > 0
-    assert subprocess.run(cmd + ["--resume"], capture_output=True, timeout=600).returncode == 0
+    assert _resume(cmd) == 0
     assert_same_arrays(uninterrupted, arrays(out, spec_lib.load_spec(_spec_file(tmp_path))))
 
 
@@ -278,7 +284,7 @@ def test_a_killed_main_process_stops_its_workers_and_keeps_its_time(tmp_path, un
     assert workers and not alive, "workers outlived the main process"
     wall = json.loads((out / "wall_time.json").read_text())
     assert wall["invocations"][-1]["status"] == "running" and wall["invocations"][-1]["seconds"] >= 1
-    assert subprocess.run(cmd + ["--resume"], capture_output=True, timeout=600).returncode == 0
+    assert _resume(cmd) == 0
     wall = json.loads((out / "wall_time.json").read_text())
     assert [e["status"] for e in wall["invocations"]] == ["killed", "finished"]
     assert_same_arrays(uninterrupted, arrays(out, spec_lib.load_spec(_spec_file(tmp_path))))
@@ -295,7 +301,7 @@ def test_a_killed_worker_ends_the_invocation_in_one_line_and_resume_finishes(tmp
     assert proc.returncode == 1
     lines = [line for line in err.splitlines() if line.strip() and "ep/s" not in line and "%|" not in line]
     assert len(lines) == 1 and lines[0].startswith("a worker process died") and "--resume" in lines[0], err
-    assert subprocess.run(cmd + ["--resume"], capture_output=True, timeout=600).returncode == 0
+    assert _resume(cmd) == 0
     assert_same_arrays(uninterrupted, arrays(out, spec_lib.load_spec(_spec_file(tmp_path))))
 
 
