@@ -158,9 +158,16 @@ def _bench_targets(root: pathlib.Path) -> list[dict]:
                            "tests (`python benchmarks/suite_time.py`)", b.SUITE_MINUTES, "{:.1f} min",
                            [] if tests is None else [("the suite", tests["commit"], tests["seconds"] / 60)],
                            at_most=True, notes=None if tests is None else {
-                               ("the suite", tests["commit"]): f" (the tests {tests['tests_seconds'] / 60:.1f} min: "
-                               f"{tests['pytest_summary'].strip('= ')})"}))
+                               ("the suite", tests["commit"]): _suite_note(tests)}))
     return targets
+
+
+def _suite_note(tests: dict) -> str:
+    """The tests' share of the test command's time, and the sittings the median was taken from."""
+    sittings = [s["seconds"] / 60 for s in tests.get("sittings", [])]
+    spread = (f"the median of {len(sittings)} sittings, {min(sittings):.1f} to {max(sittings):.1f} min; "
+              if len(sittings) > 1 else "")
+    return f" ({spread}the tests {tests['tests_seconds'] / 60:.1f} min: {tests['pytest_summary'].strip('= ')})"
 
 
 def _worst(target: dict):

@@ -258,16 +258,30 @@ def test_a_learner_s_cost_can_be_timed_in_turns_with_a_base_learner():
 
 
 def test_the_committed_suite_time_bears_out_why_docs_say_its_target_is_missed():
-    """docs/experiments.md: the README's test command misses 3 minutes because its steps (the install, then the
-    tests) take more CPU time than the machine's cores give in 3 minutes: so in the committed measurement, with its
-    commit's tests all passing."""
+    """docs/experiments.md: a sitting of the README's test command misses 3 minutes when its steps need more CPU
+    time than the cores give in 3 minutes, the install on one core and the tests on both: so in the committed
+    measurement (its median sitting), with its commit's tests all passing in every sitting."""
     root = readme.ROOT
     timed = json.loads((root / "renders/suite_time.json").read_text())
     tests = timed["steps"][-1]
-    assert tests["command"].endswith("python -m pytest --durations=0") and tests["exit_code"] == 0
+    assert tests["command"].endswith("python -m pytest --durations=0")
+    assert all(s["steps"][-1]["exit_code"] == 0 for s in timed.get("sittings", [timed]))  # a record of one: itself
     assert re.fullmatch(r"=* \d+ passed(, \d+ skipped)? in .*", timed["pytest_summary"]), timed["pytest_summary"]
     if timed["seconds"] > 60 * bench.SUITE_MINUTES:  # missed: the docs give the reason
-        assert "the install and the tests take more CPU time than two cores give in 3" in " ".join(
+        assert "its steps need more CPU time than the cores give in 3 minutes" in " ".join(
             (root / "docs/experiments.md").read_text().split())
-        cpu = sum(step["cpu_seconds"] for step in timed["steps"])
-        assert timed["cores"] == 2 and cpu > timed["cores"] * 60 * bench.SUITE_MINUTES
+        *install, tests = timed["steps"]
+        floor = sum(step["cpu_seconds"] for step in install) + tests["cpu_seconds"] / timed["cores"]
+        assert timed["cores"] == 2 and floor > 60 * bench.SUITE_MINUTES
+
+
+def test_the_test_command_s_row_says_the_median_of_its_sittings_and_their_spread(tmp_path):
+    sittings = [{"seconds": s, "tests_seconds": s - 40.0, "steps": [], "loadavg_before": [0.5] * 3}
+                for s in (186.0, 150.0, 252.0)]
+    _bench_folder(tmp_path, suite_time={"commit": "abc1234", "seconds": 186.0, "tests_seconds": 146.0,
+                                        "pytest_summary": "===== 800 passed in 146.00s (0:02:26) =====",
+                                        "sittings": sittings})
+    # 186 s = 3.1 min, over 3.0 by (3.1 - 3.0) / 3.0 = 3 %; the sittings 2.5 and 4.2 min
+    assert ("| the README's test command | the suite | abc1234 | 3.1 min (the median of 3 sittings, 2.5 to 4.2 min; "
+            "the tests 2.4 min: 800 passed in 146.00s (0:02:26)) | <= 3.0 min | missed by 3% |") \
+        in readme.bench(tmp_path).splitlines()
