@@ -169,7 +169,7 @@ def _build(spec: Spec, stored: bool) -> None:
     """Builds the task and every learner once, so that a bad kwarg fails now, not in a worker: SpecError
     naming the field (a learner missing an optional dependency passes when ``stored``)."""
     methods = [(k, m) for k, m in enumerate(spec.methods) if not m.recorded]
-    key = (json.dumps([spec.domain, spec.task, spec.task_kwargs, [[m.learner, m.params] for _, m in methods]],
+    key = (json.dumps([spec.domain, spec.task, spec.task_kwargs, [[k, m.learner, m.params] for k, m in methods]],
                       sort_keys=True, default=repr), *(learners_lib.learner_class(m.learner) for _, m in methods))
     if key in _BUILDS:
         if _BUILDS[key] and not stored:
